@@ -1,0 +1,1 @@
+"""corl_warp: underwater vehicles on Warp and Newton."""

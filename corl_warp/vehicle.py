@@ -1,0 +1,190 @@
+"""The vehicle: mass properties, hydrostatics and thrusters, read from a USD file.
+
+Nothing about a vehicle is hard-coded in the library: every figure comes from the USD
+(attribute vocabulary in :mod:`corl_warp.scenes.authoring`). Frames and units follow
+shared/spec/vehicle.md: SI, body frame x forward / y left / z up.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["Vehicle", "load_vehicle", "resolve_asset", "REFERENCE_VEHICLE"]
+
+PACKAGE_ROOT = Path(__file__).resolve().parent.parent
+REFERENCE_VEHICLE = "assets/usd/reference_auv.usda"
+
+
+def resolve_asset(name: str | Path, relative_to: Path | None = None) -> Path:
+    """Find a file named in a model file: relative to that file, the working directory, or the package."""
+    p = Path(name)
+    if p.is_absolute():
+        candidates = [p]
+    else:
+        candidates = ([relative_to / p] if relative_to is not None else []) + [Path.cwd() / p, PACKAGE_ROOT / p]
+    for c in candidates:
+        if c.is_file():
+            return c.resolve()
+    tried = ", ".join(str(c) for c in candidates)
+    raise InputError(f"file '{name}' not found (looked in: {tried})")
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """A rigid vehicle as described by its USD file.
+
+    All vectors are in the body frame; positions relative to the body origin.
+    """
+
+    path: Path
+    prim: str  # USD path of the rigid body
+    mass: float  # [kg]
+    inertia: np.ndarray  # (3, 3) [kg m^2] about the COM, body axes
+    com: np.ndarray  # (3,) [m]
+    volume: float  # [m^3] displaced
+    cob: np.ndarray  # (3,) [m] centre of buoyancy
+    water_density: float  # [kg/m^3]
+    water_viscosity: float  # [Pa s]
+    gravity: float  # [m/s^2]
+    thruster_names: tuple[str, ...]
+    thruster_pos: np.ndarray  # (T, 3) [m] thrust point
+    thruster_dir: np.ndarray  # (T, 3) unit
+    thruster_dead_band: np.ndarray  # (T,) [-]
+    thruster_max_fwd: np.ndarray  # (T,) [N]
+    thruster_max_rev: np.ndarray  # (T,) [N] magnitude
+    thruster_exponent: np.ndarray  # (T,) [-]
+    hull_vertices: np.ndarray  # (V, 3) [m]
+    hull_faces: np.ndarray  # (F, 3) int
+
+    @property
+    def num_thrusters(self) -> int:
+        return len(self.thruster_names)
+
+    @property
+    def cob_from_com(self) -> np.ndarray:
+        """(3,) [m] COB relative to the COM, body frame."""
+        return self.cob - self.com
+
+    def allocation_matrix(self) -> np.ndarray:
+        """(6, T) map from thrust magnitudes [N] to the body wrench about the COM."""
+        r = self.thruster_pos - self.com
+        return np.vstack([self.thruster_dir.T, np.cross(r, self.thruster_dir).T])
+
+
+def _attr(prim, name: str, where: str, required: bool = True):
+    a = prim.GetAttribute(name)
+    if not a or not a.HasAuthoredValue():
+        if required:
+            raise InputError(f"{where}: prim {prim.GetPath()} has no attribute '{name}'")
+        return None
+    return a.Get()
+
+
+def _f(x) -> float:
+    """USD floats are float32: recover the decimal figure that was written (7 significant digits)."""
+    return float(f"{float(x):.7g}")
+
+
+def _vec(value, n: int, where: str, name: str) -> np.ndarray:
+    v = np.asarray([_f(x) for x in value], dtype=np.float64).reshape(-1)
+    if v.shape != (n,) or not np.all(np.isfinite(v)):
+        raise InputError(f"{where}: attribute '{name}' must be {n} finite numbers, got {list(v)}")
+    return v
+
+
+def _positive(value, where: str, name: str) -> float:
+    x = _f(value)
+    if not np.isfinite(x) or x <= 0.0:
+        raise InputError(f"{where}: attribute '{name}' must be a positive number, got {value}")
+    return x
+
+
+def load_vehicle(path: str | Path) -> Vehicle:
+    """Read and validate a vehicle USD. Errors name the file, the prim and the attribute."""
+    from pxr import Usd, UsdGeom, UsdPhysics
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"vehicle USD '{path}' does not exist")
+    stage = Usd.Stage.Open(str(path))
+    if stage is None:
+        raise InputError(f"{path}: not a readable USD stage")
+    bodies = [p for p in stage.Traverse() if p.HasAPI(UsdPhysics.RigidBodyAPI)]
+    if len(bodies) != 1:
+        raise InputError(f"{path}: expected exactly one prim with PhysicsRigidBodyAPI, found {len(bodies)}")
+    body = bodies[0]
+    where = str(path)
+    if not body.HasAPI(UsdPhysics.MassAPI):
+        raise InputError(f"{where}: rigid body {body.GetPath()} has no PhysicsMassAPI (mass, inertia, centre of mass)")
+    mass = _positive(_attr(body, "physics:mass", where), where, "physics:mass")
+    diag = _vec(_attr(body, "physics:diagonalInertia", where), 3, where, "physics:diagonalInertia")
+    if np.any(diag <= 0):
+        raise InputError(f"{where}: 'physics:diagonalInertia' must be positive, got {list(diag)}")
+    axes = _attr(body, "physics:principalAxes", where, required=False)
+    R = np.eye(3)
+    if axes is not None:
+        q = np.array([axes.GetImaginary()[0], axes.GetImaginary()[1], axes.GetImaginary()[2], axes.GetReal()])
+        R = _quat_to_matrix(q / np.linalg.norm(q))
+    inertia = R @ np.diag(diag) @ R.T
+    com = _vec(_attr(body, "physics:centerOfMass", where), 3, where, "physics:centerOfMass")
+    volume = _positive(_attr(body, "corl:volume", where), where, "corl:volume")
+    cob = _vec(_attr(body, "corl:cob", where), 3, where, "corl:cob")
+    rho = _positive(_attr(body, "corl:water_density", where), where, "corl:water_density")
+    mu = _positive(_attr(body, "corl:water_viscosity", where), where, "corl:water_viscosity")
+    g = _positive(_attr(body, "corl:gravity", where), where, "corl:gravity")
+
+    thrusters = []
+    for prim in Usd.PrimRange(body):
+        if prim.HasAttribute("corl:thruster:position"):
+            tw = f"{where}: thruster {prim.GetPath()}"
+            idx = _attr(prim, "corl:thruster:index", tw)
+            pos = _vec(_attr(prim, "corl:thruster:position", tw), 3, tw, "corl:thruster:position")
+            d = _vec(_attr(prim, "corl:thruster:direction", tw), 3, tw, "corl:thruster:direction")
+            if abs(np.linalg.norm(d) - 1.0) > 1e-3:
+                raise InputError(f"{tw}: 'corl:thruster:direction' must be a unit vector, |d| = {np.linalg.norm(d):.4f}")
+            db = _f(_attr(prim, "corl:thruster:dead_band", tw))
+            if not 0.0 <= db < 1.0:
+                raise InputError(f"{tw}: 'corl:thruster:dead_band' must be in [0, 1), got {db}")
+            thrusters.append((int(idx), prim.GetName(), pos, d / np.linalg.norm(d), db,
+                              _positive(_attr(prim, "corl:thruster:max_forward", tw), tw, "corl:thruster:max_forward"),
+                              _positive(_attr(prim, "corl:thruster:max_reverse", tw), tw, "corl:thruster:max_reverse"),
+                              _positive(_attr(prim, "corl:thruster:exponent", tw), tw, "corl:thruster:exponent")))
+    if not thrusters:
+        raise InputError(f"{where}: no thrusters under {body.GetPath()} (prims with 'corl:thruster:position')")
+    thrusters.sort(key=lambda t: t[0])
+    if [t[0] for t in thrusters] != list(range(len(thrusters))):
+        raise InputError(f"{where}: thruster indices must be 0..{len(thrusters) - 1}, got {[t[0] for t in thrusters]}")
+
+    meshes = [p for p in Usd.PrimRange(body) if p.IsA(UsdGeom.Mesh)]
+    if not meshes:
+        raise InputError(f"{where}: rigid body {body.GetPath()} has no hull mesh (UsdGeom.Mesh child)")
+    m = UsdGeom.Mesh(meshes[0])
+    verts = np.asarray(m.GetPointsAttr().Get(), dtype=np.float64)
+    counts = np.asarray(m.GetFaceVertexCountsAttr().Get())
+    idx = np.asarray(m.GetFaceVertexIndicesAttr().Get(), dtype=np.int64)
+    if np.any(counts != 3):
+        raise InputError(f"{where}: hull mesh {meshes[0].GetPath()} must be triangulated")
+
+    return Vehicle(
+        path=path.resolve(), prim=str(body.GetPath()), mass=mass, inertia=inertia, com=com, volume=volume, cob=cob,
+        water_density=rho, water_viscosity=mu, gravity=g,
+        thruster_names=tuple(t[1] for t in thrusters),
+        thruster_pos=np.array([t[2] for t in thrusters]), thruster_dir=np.array([t[3] for t in thrusters]),
+        thruster_dead_band=np.array([t[4] for t in thrusters]), thruster_max_fwd=np.array([t[5] for t in thrusters]),
+        thruster_max_rev=np.array([t[6] for t in thrusters]), thruster_exponent=np.array([t[7] for t in thrusters]),
+        hull_vertices=verts, hull_faces=idx.reshape(-1, 3),
+    )
+
+
+def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    x, y, z, w = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
