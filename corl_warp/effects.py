@@ -1,0 +1,179 @@
+"""The effect vocabulary: named physical effects with declared, validated parameters.
+
+An effect (shared/spec/effects.md) is a named term of the hydrodynamic model. It declares
+its parameters (each a per-world array: row 0 broadcasts to every world, so domain
+randomisation is a wider array), and, once bound to a :class:`~corl_warp.simulator.Simulator`,
+adds its wrench to ``State.body_f`` (world frame, about the COM) or configures the
+simulator (``current``, ``added_mass``, thruster effects).
+
+Adding an effect is subclassing :class:`Effect` and decorating it with :func:`register`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, ClassVar
+
+import numpy as np
+
+from .errors import InputError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .simulator import Simulator
+    from .vehicle import Vehicle
+
+__all__ = ["Param", "Effect", "EFFECTS", "register", "make_effect"]
+
+# Roles: what an effect contributes. 'hydrodynamic' effects make up the hydrodynamic wrench
+# (`corl-warp wrench`); 'hydrostatic' ones act through weight and buoyancy; 'config'
+# effects add no wrench of their own but change how others are computed.
+ROLES = ("hydrostatic", "hydrodynamic", "config")
+
+
+@dataclass(frozen=True)
+class Param:
+    """A parameter of an effect: ``shape`` per world, SI ``unit``, allowed range [lo, hi]."""
+
+    name: str
+    shape: tuple[int, ...]
+    unit: str
+    doc: str
+    lo: float = -math.inf
+    hi: float = math.inf
+    kind: str = "float"  # "float" or "path"
+
+    @property
+    def size(self) -> int:
+        return int(np.prod(self.shape)) if self.shape else 1
+
+
+EFFECTS: dict[str, type["Effect"]] = {}
+
+
+def register(cls: type["Effect"]) -> type["Effect"]:
+    """Class decorator: add an effect to the public vocabulary under ``cls.name``."""
+    if cls.name in EFFECTS:
+        raise ValueError(f"effect '{cls.name}' registered twice")
+    EFFECTS[cls.name] = cls
+    return cls
+
+
+class Effect:
+    """Base class. Subclasses set ``name``, ``role``, ``params`` and implement ``defaults``/``bind``/``apply``."""
+
+    name: ClassVar[str]
+    role: ClassVar[str]
+    params: ClassVar[tuple[Param, ...]] = ()
+    #: groups of parameters of which exactly one may be given (e.g. d | d_pos + d_neg)
+    alternatives: ClassVar[tuple[tuple[str, ...], ...]] = ()
+
+    def __init__(self, vehicle: "Vehicle", values: dict | None = None, where: str = ""):
+        self.vehicle = vehicle
+        self.where = where or f"effect '{self.name}'"
+        self.values: dict[str, np.ndarray] = {}
+        given = dict(values or {})
+        for key in given:
+            if key not in self.param_names():
+                allowed = ", ".join(self.param_names()) or "none"
+                raise InputError(f"{self.where}: unknown parameter '{key}' (allowed: {allowed})")
+        given = self._resolve_alternatives(given)
+        defaults = self.defaults(vehicle)
+        for p in self.params:
+            if p.name in given:
+                self.values[p.name] = self._validate(p, given[p.name])
+            elif p.name in defaults:
+                self.values[p.name] = self._validate(p, defaults[p.name])
+
+    # -- parameters -------------------------------------------------------------------------
+    @classmethod
+    def param_names(cls) -> list[str]:
+        return [p.name for p in cls.params]
+
+    @classmethod
+    def param(cls, name: str) -> Param:
+        for p in cls.params:
+            if p.name == name:
+                return p
+        raise KeyError(name)
+
+    def defaults(self, vehicle: "Vehicle") -> dict:
+        """Values of parameters not given: the vehicle's own figures, or a neutral value."""
+        return {}
+
+    def _resolve_alternatives(self, given: dict) -> dict:
+        return given
+
+    def _validate(self, p: Param, value) -> np.ndarray:
+        if p.kind == "path":
+            if not isinstance(value, str):
+                raise InputError(f"{self.where}: parameter '{p.name}' must be a file path (string), got {value!r}")
+            return value  # type: ignore[return-value]
+        try:
+            arr = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InputError(f"{self.where}: parameter '{p.name}' must be numeric [{p.unit}], got {value!r}") from None
+        # accept exactly the per-world shape, or (W, *shape) for per-world values
+        if arr.shape == p.shape:
+            arr = arr.reshape((1,) + p.shape)
+        elif arr.ndim == len(p.shape) + 1 and arr.shape[1:] == p.shape and arr.shape[0] >= 1:
+            pass
+        else:
+            want = f"{p.size} value{'s' if p.size != 1 else ''}" if len(p.shape) <= 1 else f"shape {p.shape}"
+            got = arr.size if arr.ndim <= 1 else f"shape {arr.shape}"
+            raise InputError(f"{self.where}: parameter '{p.name}' needs {want} [{p.unit}], got {got}")
+        if not np.all(np.isfinite(arr)):
+            raise InputError(f"{self.where}: parameter '{p.name}' contains NaN or inf")
+        if np.any(arr < p.lo) or np.any(arr > p.hi):
+            raise InputError(f"{self.where}: parameter '{p.name}' must lie in [{p.lo}, {p.hi}] {p.unit}, "
+                             f"got {arr.reshape(-1).tolist()}")
+        return arr
+
+    def set(self, name: str, value) -> None:
+        """Set a parameter: one value for all worlds, or one row per world. Rebinds if bound."""
+        self.values[name] = self._validate(self.param(name), value)
+        if getattr(self, "sim", None) is not None:
+            self.bind(self.sim)
+
+    def world_values(self, name: str, num_worlds: int) -> np.ndarray:
+        """(W, *shape) float32 array for the kernel; W is 1 (broadcast) or ``num_worlds``."""
+        arr = self.values[name]
+        if arr.shape[0] not in (1, num_worlds):
+            raise InputError(f"{self.where}: parameter '{name}' has {arr.shape[0]} rows; "
+                             f"expected 1 or one per world ({num_worlds})")
+        return np.ascontiguousarray(arr, dtype=np.float32)
+
+    def to_toml_values(self) -> dict:
+        """Parameters as plain lists for writing a model file (row 0 when per-world)."""
+        out = {}
+        for p in self.params:
+            if p.name not in self.values:
+                continue
+            v = self.values[p.name]
+            if p.kind == "path":
+                out[p.name] = v
+                continue
+            row = v[0]
+            out[p.name] = float(row) if row.ndim == 0 else row.tolist()
+        return out
+
+    # -- simulation ------------------------------------------------------------------------
+    def bind(self, sim: "Simulator") -> None:
+        """Allocate device arrays for ``sim``; called once when the simulator is built."""
+        self.sim = sim
+
+    def apply(self, sim: "Simulator", state) -> None:
+        """Add this effect's wrench to ``state.body_f`` (world frame, about the COM)."""
+
+
+def make_effect(name: str, vehicle: "Vehicle", values: dict | None = None, where: str = "") -> Effect:
+    """Construct a registered effect by its vocabulary name."""
+    _load_builtin_effects()
+    if name not in EFFECTS:
+        known = ", ".join(sorted(EFFECTS))
+        raise InputError(f"{where or 'model'}: unknown effect '{name}' (known effects: {known})")
+    return EFFECTS[name](vehicle, values, where=where)
+
+
+def _load_builtin_effects() -> None:
+    from . import kernels  # noqa: F401  (registers the built-in effects)

@@ -1,0 +1,6 @@
+"""Warp kernels, one module per physical effect (physics @wp.func, the @wp.kernel, a launcher).
+
+Importing this package registers the built-in effects of the vocabulary.
+"""
+
+from . import drag, dynamics, hydrostatics, inertia_box, thrusters  # noqa: F401

@@ -1,0 +1,193 @@
+"""Hydrodynamic models: a vehicle plus an ordered list of effects, read from TOML model files.
+
+Format (shared/spec/effects.md)::
+
+    vehicle = "assets/usd/reference_auv.usda"   # relative to the model file, the cwd or the package
+
+    [[effect]]
+    name = "buoyancy"
+
+    [[effect]]
+    name = "linear_drag"
+    d = [12.0, 18.0, 20.0, 1.5, 2.5, 2.0]
+
+Every error names the file and the line.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .effects import Effect, make_effect
+from .errors import InputError
+from .io.atomic import atomic_write_text
+from .vehicle import REFERENCE_VEHICLE, Vehicle, load_vehicle, resolve_asset
+
+__all__ = ["HydroModel", "load_model", "model_from_effects"]
+
+TOP_LEVEL_KEYS = ("vehicle", "effect", "description")
+
+
+@dataclass
+class HydroModel:
+    """A vehicle and its ordered effects. ``effect(name)`` finds one by its vocabulary name."""
+
+    vehicle: Vehicle
+    effects: list[Effect] = field(default_factory=list)
+    path: Path | None = None
+    description: str = ""
+
+    def effect(self, name: str) -> Effect | None:
+        for e in self.effects:
+            if e.name == name:
+                return e
+        return None
+
+    def has(self, name: str) -> bool:
+        return self.effect(name) is not None
+
+    @property
+    def effect_names(self) -> list[str]:
+        return [e.name for e in self.effects]
+
+    def with_effect(self, name: str, **values) -> "HydroModel":
+        """A copy with the effect added (or replaced) with the given parameter values."""
+        effects = [e for e in self.effects if e.name != name]
+        effects.append(make_effect(name, self.vehicle, values))
+        return HydroModel(self.vehicle, effects, self.path, self.description)
+
+    def without(self, name: str) -> "HydroModel":
+        return HydroModel(self.vehicle, [e for e in self.effects if e.name != name], self.path, self.description)
+
+    def to_toml(self, relative_to: Path | None = None) -> str:
+        vpath = self.vehicle.path
+        if relative_to is not None:
+            try:
+                vpath = Path(_relpath(vpath, relative_to))
+            except ValueError:
+                pass
+        lines = []
+        if self.description:
+            lines.append(f"description = {_toml_value(self.description)}")
+        lines.append(f"vehicle = {_toml_value(str(vpath))}")
+        for e in self.effects:
+            lines += ["", "[[effect]]", f"name = {_toml_value(e.name)}"]
+            for k, v in e.to_toml_values().items():
+                lines.append(f"{k} = {_toml_value(v)}")
+        return "\n".join(lines) + "\n"
+
+    def save(self, path: str | Path) -> Path:
+        """Write the model file atomically; the vehicle path is written relative to it."""
+        path = Path(path)
+        atomic_write_text(path, self.to_toml(relative_to=path.resolve().parent))
+        return path
+
+
+def _relpath(target: Path, base: Path) -> str:
+    import os
+
+    return os.path.relpath(target, base)
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, (bool, np.bool_)):
+        return "true" if v else "false"
+    return repr(float(v))
+
+
+def _line_index(text: str):
+    """Map (effect k, key) -> 1-based line number in a model file, for error messages."""
+    lines = text.splitlines()
+    headers = [i for i, s in enumerate(lines) if re.match(r"^\s*\[\[\s*effect\s*\]\]", s)]
+
+    def find(k: int | None, key: str | None) -> int | None:
+        if k is None:
+            lo, hi = 0, headers[0] if headers else len(lines)
+        else:
+            if k >= len(headers):
+                return None
+            lo, hi = headers[k], headers[k + 1] if k + 1 < len(headers) else len(lines)
+            if key is None:
+                return lo + 1
+        pat = re.compile(rf"^\s*{re.escape(key)}\s*=")
+        for i in range(lo, hi):
+            if pat.match(lines[i]):
+                return i + 1
+        return None if k is None else lo + 1
+
+    return find
+
+
+def load_model(path: str | Path) -> HydroModel:
+    """Read and validate a model file. Unknown effects or parameters, wrong lengths and
+    out-of-range values raise :class:`InputError` naming the file and line."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"model file '{path}' does not exist")
+    text = path.read_text()
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"{path}: not valid TOML: {e}") from None
+    line = _line_index(text)
+
+    def at(k: int | None, key: str | None = None) -> str:
+        n = line(k, key)
+        return f"{path}, line {n}" if n else str(path)
+
+    for key in doc:
+        if key not in TOP_LEVEL_KEYS:
+            raise InputError(f"{at(None, key)}: unknown key '{key}' (allowed: {', '.join(TOP_LEVEL_KEYS)})")
+    vname = doc.get("vehicle", REFERENCE_VEHICLE)
+    if not isinstance(vname, str):
+        raise InputError(f"{at(None, 'vehicle')}: 'vehicle' must be a path string")
+    try:
+        vpath = resolve_asset(vname, relative_to=path.resolve().parent)
+    except InputError as e:
+        raise InputError(f"{at(None, 'vehicle')}: {e}") from None
+    vehicle = load_vehicle(vpath)
+    raw_effects = doc.get("effect", [])
+    if not isinstance(raw_effects, list):
+        raise InputError(f"{path}: 'effect' must be an array of tables ([[effect]])")
+    effects: list[Effect] = []
+    for k, raw in enumerate(raw_effects):
+        if not isinstance(raw, dict) or "name" not in raw:
+            raise InputError(f"{at(k)}: an [[effect]] needs a 'name'")
+        values = {key: v for key, v in raw.items() if key != "name"}
+        name = raw["name"]
+        if any(e.name == name for e in effects):
+            raise InputError(f"{at(k, 'name')}: effect '{name}' appears twice")
+        try:
+            effects.append(make_effect(name, vehicle, values, where=f"effect '{name}'"))
+        except InputError as e:
+            bad = _bad_key(str(e), values)
+            raise InputError(f"{at(k, bad or 'name')}: {e}") from None
+    return HydroModel(vehicle, effects, path.resolve(), doc.get("description", ""))
+
+
+def _bad_key(message: str, values: dict) -> str | None:
+    m = re.search(r"parameter '([^']+)'", message)
+    if m and m.group(1) in values:
+        return m.group(1)
+    return None
+
+
+def model_from_effects(effects: list[tuple[str, dict]] | list[str], vehicle: str | Path | Vehicle = REFERENCE_VEHICLE
+                       ) -> HydroModel:
+    """Build a model in code: ``model_from_effects(["buoyancy", ("linear_drag", {"d": [...]})])``."""
+    if not isinstance(vehicle, Vehicle):
+        vehicle = load_vehicle(resolve_asset(vehicle))
+    out = []
+    for item in effects:
+        name, values = (item, {}) if isinstance(item, str) else item
+        out.append(make_effect(name, vehicle, values))
+    return HydroModel(vehicle, out)
