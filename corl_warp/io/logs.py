@@ -99,7 +99,7 @@ def read_log(path: str | os.PathLike, *, max_gap: float = DEFAULT_MAX_GAP) -> pd
         raise InputError(f"{path}: log file does not exist")
     try:
         if fmt == "csv":
-            df = pd.read_csv(path, dtype={"trial": str}, float_precision="round_trip", skipinitialspace=True)
+            df = pd.read_csv(path, dtype={"trial": str}, skipinitialspace=True)
         else:
             df = pd.read_parquet(path)
     except InputError:
