@@ -1,0 +1,341 @@
+"""Train the SDM from wrench tables (the CORL-AUV recipe, shared/spec/paper.md).
+
+Two MLPs are trained independently: the linear net on the rows of the linear table with
+p = q = r = 0 (kind ``linear``, or no rotation), the angular net on the rows of the angular
+table with u = v = w = 0. Each: inputs and outputs standardised with the training split's
+mean/std, MSE loss, Adam, shuffled mini-batches, 80/10/10 train/val/test split drawn with
+``seed``, and the parameters of the epoch with the lowest validation loss are kept.
+
+Resumable: after every epoch a checkpoint ``out + ".ckpt"`` is written atomically; a rerun
+with the same tables and hyperparameters continues from it (bit-for-bit the same result on
+the same device), and it is deleted once the SDM file is written. Shuffling is seeded per
+epoch, so no random state needs saving.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+
+from ..errors import InputError
+from ..io.atomic import atomic_path
+from ..io.tables import (ANGULAR_VELOCITY_COLUMNS, KIND_ZERO_TOL, LINEAR_VELOCITY_COLUMNS, REQUIRED_COLUMNS,
+                         WRENCH_COLUMNS, read_wrench_table, validate_wrench_table)
+from .file import save_sdm
+from .model import INPUTS, NETS, OUTPUTS, SurrogateDragModel
+
+__all__ = ["SDMTrainConfig", "SDMTrainResult", "train_sdm", "select_rows", "checkpoint_path"]
+
+STD_FLOOR = 1e-8  # a column whose std is below this is not scaled (std set to 1): constant outputs
+_CKPT_VERSION = 1
+# Fields that do not change the result: a checkpoint made with other values is still valid.
+_RUNTIME_FIELDS = ("device", "resume", "max_epochs_this_run", "progress", "vehicle", "eval_batch")
+
+
+@dataclass
+class SDMTrainConfig:
+    """Hyperparameters; defaults are the paper's (shared/spec/paper.md, "SDM")."""
+
+    hidden: tuple[int, ...] = (1024, 1024)  # hidden layer widths, both nets
+    activation: str = "relu"  # relu | tanh | silu
+    epochs: int = 200  # epochs per net
+    lr_linear: float = 2e-3  # Adam learning rate, linear-velocity net
+    lr_angular: float = 2e-4  # Adam learning rate, angular-velocity net
+    batch_linear: int = 64  # mini-batch size [rows], linear net
+    batch_angular: int = 32  # mini-batch size [rows], angular net
+    weight_decay: float = 0.0  # Adam L2 penalty
+    val_fraction: float = 0.1  # share of rows for validation (model selection)
+    test_fraction: float = 0.1  # share of rows for the reported test RMSE
+    seed: int = 0  # split, initial weights and shuffling
+    device: str | None = None  # torch device; None: cuda if available, else cpu
+    vehicle: str = ""  # vehicle identity (sdm.file.vehicle_identity); "" = the reference vehicle
+    resume: bool = True  # continue from out + ".ckpt" if present (False: start over)
+    max_epochs_this_run: int | None = None  # stop (keeping the checkpoint) after this many epochs
+    progress: bool = True  # tqdm progress bar
+    eval_batch: int = 65536  # rows per forward pass when evaluating
+
+    def hyperparameters(self) -> dict:
+        """The fields that determine the trained weights (JSON-friendly)."""
+        d = dataclasses.asdict(self)
+        for k in _RUNTIME_FIELDS:
+            d.pop(k)
+        d["hidden"] = [int(h) for h in d["hidden"]]
+        return d
+
+
+@dataclass
+class SDMTrainResult:
+    """Outcome of :func:`train_sdm`."""
+
+    finished: bool  # the SDM file was written
+    epochs_done: int  # epochs completed so far (both nets)
+    path: Path | None  # the SDM file, if finished
+    checkpoint: Path  # out + ".ckpt" (deleted once finished)
+    metadata: dict | None = None  # the SDM file's metadata, if finished
+    model: SurrogateDragModel | None = field(default=None, repr=False)  # best parameters, if finished
+
+
+def checkpoint_path(out: str | os.PathLike) -> Path:
+    """The checkpoint file of an SDM output: ``out + ".ckpt"``."""
+    return Path(str(out) + ".ckpt")
+
+
+def _sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _load_table(table, label: str) -> tuple[pd.DataFrame, dict]:
+    """A table path (hash: SHA-256 of the file) or DataFrame (hash: of its u..Mz float64 values)."""
+    if isinstance(table, pd.DataFrame):
+        df = validate_wrench_table(table, source=f"{label} table")
+        sha = hashlib.sha256(np.ascontiguousarray(df[list(REQUIRED_COLUMNS)].to_numpy(np.float64)).tobytes()).hexdigest()
+        return df, {"sha256": sha, "source": "<DataFrame>", "hash_of": "u..Mz float64 values"}
+    path = Path(table)
+    df = read_wrench_table(path)
+    return df, {"sha256": _sha256_file(path), "source": path.name, "hash_of": "file bytes"}
+
+
+def select_rows(df: pd.DataFrame, net: str) -> np.ndarray:
+    """Boolean mask of the rows a net trains on: ``lin`` p = q = r = 0, ``ang`` u = v = w = 0.
+
+    (A ``linear`` row has p = q = r = 0 by validation, so this is "kind linear, or no rotation".)
+    """
+    zero = ANGULAR_VELOCITY_COLUMNS if net == "lin" else LINEAR_VELOCITY_COLUMNS
+    return (np.abs(df[list(zero)].to_numpy(np.float64)) <= KIND_ZERO_TOL).all(axis=1)
+
+
+def _split(n: int, cfg: SDMTrainConfig, net: str, where: str) -> dict[str, np.ndarray]:
+    n_val, n_test = int(round(cfg.val_fraction * n)), int(round(cfg.test_fraction * n))
+    n_train = n - n_val - n_test
+    if min(n_val, n_test) < 1 or n_train < 2:
+        raise InputError(f"{where}: {n} usable rows is too few for a {1 - cfg.val_fraction - cfg.test_fraction:.0%}/"
+                         f"{cfg.val_fraction:.0%}/{cfg.test_fraction:.0%} split")
+    perm = np.random.default_rng([cfg.seed, NETS.index(net)]).permutation(n)
+    return {"train": perm[:n_train], "val": perm[n_train:n_train + n_val], "test": perm[n_train + n_val:]}
+
+
+def _std(x: np.ndarray) -> np.ndarray:
+    s = x.std(axis=0)
+    return np.where(s > STD_FLOOR, s, 1.0)
+
+
+class _NetData:
+    """One net's rows, split, normalisation and optimiser."""
+
+    def __init__(self, net: str, df: pd.DataFrame, info: dict, cfg: SDMTrainConfig, device: torch.device,
+                 where: str):
+        mask = select_rows(df, net)
+        rows = df.loc[mask]
+        self.net = net
+        self.x = rows[list(INPUTS[net])].to_numpy(np.float64)
+        self.y = rows[list(WRENCH_COLUMNS)].to_numpy(np.float64)
+        if len(self.x) == 0:
+            zero = "p = q = r = 0" if net == "lin" else "u = v = w = 0"
+            raise InputError(f"{where}: no rows with {zero} (the {net} net trains on those)")
+        self.split = _split(len(self.x), cfg, net, where)
+        tr = self.split["train"]
+        self.norm = {"in_mean": self.x[tr].mean(axis=0), "in_std": _std(self.x[tr]),
+                     "out_mean": self.y[tr].mean(axis=0), "out_std": _std(self.y[tr])}
+        self.range = {"min": self.x[tr].min(axis=0).tolist(), "max": self.x[tr].max(axis=0).tolist()}
+        self.info = {**info, "rows": int(len(self.x)), "rows_in_table": int(len(df)),
+                     **{f"rows_{k}": int(len(v)) for k, v in self.split.items()}}
+        self.lr = cfg.lr_linear if net == "lin" else cfg.lr_angular
+        self.batch = cfg.batch_linear if net == "lin" else cfg.batch_angular
+        xt = torch.as_tensor(self.x, dtype=torch.float32, device=device)
+        yt = (torch.as_tensor(self.y, dtype=torch.float32, device=device)
+              - torch.as_tensor(self.norm["out_mean"], dtype=torch.float32, device=device)) \
+            / torch.as_tensor(self.norm["out_std"], dtype=torch.float32, device=device)
+        self.t = {k: (xt[torch.as_tensor(v, device=device)], yt[torch.as_tensor(v, device=device)])
+                  for k, v in self.split.items()}
+
+
+def _mse(model: SurrogateDragModel, net: str, x: torch.Tensor, yn: torch.Tensor, chunk: int) -> float:
+    with torch.no_grad():
+        tot = 0.0
+        for i in range(0, len(x), chunk):
+            tot += float(((model.forward_net(net, x[i:i + chunk], normalised_output=True) - yn[i:i + chunk]) ** 2)
+                         .sum())
+        return tot / (len(x) * yn.shape[1])
+
+
+def _epoch(model, opt, d: _NetData, epoch: int, seed: int) -> float:
+    x, y = d.t["train"]
+    g = torch.Generator().manual_seed(int(seed) * 1_000_003 + 7919 * epoch + NETS.index(d.net))
+    perm = torch.randperm(len(x), generator=g).to(x.device)
+    tot = 0.0
+    for i in range(0, len(x), d.batch):
+        idx = perm[i:i + d.batch]
+        loss = torch.nn.functional.mse_loss(model.forward_net(d.net, x[idx], normalised_output=True), y[idx])
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        tot += float(loss.detach()) * len(idx)
+    return tot / len(x)
+
+
+def _test_rmse(model, d: _NetData, chunk: int) -> dict[str, float]:
+    """RMSE [N, N m] of the summed model (both nets) on this net's test rows."""
+    te = d.split["test"]
+    nu = np.zeros((len(te), 6))
+    cols = slice(0, 3) if d.net == "lin" else slice(3, 6)
+    nu[:, cols] = d.x[te]
+    dev = next(model.parameters()).device
+    with torch.no_grad():
+        pred = torch.cat([model(torch.as_tensor(nu[i:i + chunk], dtype=torch.float32, device=dev))
+                          for i in range(0, len(nu), chunk)]).double().cpu().numpy()
+    rmse = np.sqrt(((pred - d.y[te]) ** 2).mean(axis=0))
+    return {k: float(v) for k, v in zip(OUTPUTS, rmse)}
+
+
+def _default_vehicle() -> str:
+    from ..vehicle import REFERENCE_VEHICLE, load_vehicle, resolve_asset
+    from .file import vehicle_identity
+
+    return vehicle_identity(load_vehicle(resolve_asset(REFERENCE_VEHICLE)))
+
+
+def _state_cpu(sd: dict) -> dict:
+    return {k: v.detach().cpu().clone() for k, v in sd.items()}
+
+
+def train_sdm(linear_table, angular_table, out: str | os.PathLike,
+              cfg: SDMTrainConfig | None = None) -> SDMTrainResult:
+    """Train both nets and write the SDM file ``out`` (see :mod:`corl_warp.sdm.file`).
+
+    Args:
+        linear_table, angular_table: wrench tables (path to CSV/Parquet, or DataFrame).
+            The same table may be given for both: each net takes its own rows.
+        out: the SDM file to write (atomically).
+        cfg: hyperparameters (defaults: the paper's recipe).
+
+    Returns an :class:`SDMTrainResult`; ``finished`` is False when ``max_epochs_this_run``
+    stopped the run early (rerun to continue). Raises InputError on bad tables, or when
+    the checkpoint belongs to other tables or hyperparameters.
+    """
+    cfg = cfg or SDMTrainConfig()
+    out = Path(out)
+    ckpt_path = checkpoint_path(out)
+    device = torch.device(cfg.device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    vehicle = cfg.vehicle or _default_vehicle()
+    hp = cfg.hyperparameters()
+    if cfg.epochs < 1:
+        raise InputError(f"epochs must be >= 1, got {cfg.epochs}")
+
+    data = {}
+    for net, table, label in (("lin", linear_table, "linear"), ("ang", angular_table, "angular")):
+        df, info = _load_table(table, label)
+        where = f"{label} table '{info['source']}'"
+        data[net] = _NetData(net, df, info, cfg, device, where)
+    fingerprint = {net: {"sha256": d.info["sha256"], "rows": d.info["rows"]} for net, d in data.items()}
+
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(cfg.seed)
+        model = SurrogateDragModel(cfg.hidden, cfg.activation)
+    for net, d in data.items():
+        model.set_normalisation(net, **d.norm)
+    model.to(device)
+    opts = {net: torch.optim.Adam(model.net(net).parameters(), lr=d.lr, weight_decay=cfg.weight_decay)
+            for net, d in data.items()}
+    curves = {net: {"train_loss": [], "val_loss": []} for net in NETS}
+    best = {net: {"val": float("inf"), "epoch": -1, "state": None} for net in NETS}
+    start = 0
+
+    if ckpt_path.exists() and cfg.resume:
+        ck = _load_checkpoint(ckpt_path, fingerprint, hp)
+        model.load_state_dict(ck["model"])
+        for net in NETS:
+            opts[net].load_state_dict(ck["opt"][net])
+        curves, best, start = ck["curves"], ck["best"], int(ck["epoch"])
+        if start > cfg.epochs:
+            raise InputError(f"{ckpt_path}: checkpoint is at epoch {start}, past epochs={cfg.epochs}")
+
+    stop = cfg.epochs if cfg.max_epochs_this_run is None else min(cfg.epochs, start + int(cfg.max_epochs_this_run))
+    bar = _progress(cfg, start)
+    try:
+        for epoch in range(start, stop):
+            for net, d in data.items():
+                model.net(net).train()
+                tl = _epoch(model, opts[net], d, epoch, cfg.seed)
+                vl = _mse(model, net, *d.t["val"], cfg.eval_batch)
+                curves[net]["train_loss"].append(tl)
+                curves[net]["val_loss"].append(vl)
+                if vl < best[net]["val"]:
+                    best[net] = {"val": vl, "epoch": epoch, "state": _state_cpu(model.net(net).state_dict())}
+            _save_checkpoint(ckpt_path, epoch + 1, fingerprint, hp, model, opts, curves, best)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix({f"{n}_val": f"{curves[n]['val_loss'][-1]:.3g}" for n in NETS})
+    finally:
+        if bar is not None:
+            bar.close()
+    done = stop if stop > start else start
+    if done < cfg.epochs:
+        return SDMTrainResult(False, done, None, ckpt_path)
+
+    for net in NETS:
+        if best[net]["state"] is None:
+            raise InputError(f"training the {net} net diverged (validation loss {curves[net]['val_loss'][-1]}); "
+                             f"lower lr_{'linear' if net == 'lin' else 'angular'}")
+        model.net(net).load_state_dict(best[net]["state"])
+    model.eval()
+    test_rmse = {net: _test_rmse(model, d, cfg.eval_batch) for net, d in data.items()}
+    save_sdm(out, model, vehicle=vehicle, training_range={n: d.range for n, d in data.items()},
+             datasets={n: d.info for n, d in data.items()}, hyperparameters=hp, curves=curves,
+             best_epoch={n: best[n]["epoch"] for n in NETS}, test_rmse=test_rmse,
+             extra={"best_val_loss": {n: best[n]["val"] for n in NETS}})
+    ckpt_path.unlink(missing_ok=True)
+    from .file import load_sdm
+
+    final, md = load_sdm(out, device=device)
+    return SDMTrainResult(True, cfg.epochs, out, ckpt_path, md, final)
+
+
+def _progress(cfg: SDMTrainConfig, start: int):
+    if not cfg.progress:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=cfg.epochs, initial=start, desc="SDM epochs", unit="epoch")
+
+
+def _save_checkpoint(path, epoch, fingerprint, hp, model, opts, curves, best) -> None:
+    blob = {"version": _CKPT_VERSION, "epoch": epoch, "datasets": fingerprint, "hyperparameters": hp,
+            "model": _state_cpu(model.state_dict()), "opt": {n: opts[n].state_dict() for n in NETS},
+            "curves": copy.deepcopy(curves), "best": best}
+    with atomic_path(path) as tmp:
+        torch.save(blob, tmp)
+
+
+def _load_checkpoint(path: Path, fingerprint: dict, hp: dict) -> dict:
+    hint = f"delete '{path}' (or pass resume=False / --fresh) to start over"
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:
+        raise InputError(f"{path}: unreadable checkpoint ({type(e).__name__}: {e}); {hint}") from None
+    if not isinstance(ck, dict) or ck.get("version") != _CKPT_VERSION:
+        raise InputError(f"{path}: not a checkpoint of this trainer (field 'version'); {hint}")
+    for net in NETS:
+        for k in ("sha256", "rows"):
+            have = ck.get("datasets", {}).get(net, {}).get(k)
+            if have != fingerprint[net][k]:
+                raise InputError(f"{path}: checkpoint was made from another {'linear' if net == 'lin' else 'angular'} "
+                                 f"table (field 'datasets.{net}.{k}': {have!r} vs {fingerprint[net][k]!r}); {hint}")
+    for k, v in hp.items():
+        if k == "epochs":  # more epochs extend the same run
+            continue
+        have = ck.get("hyperparameters", {}).get(k)
+        if have != v:
+            raise InputError(f"{path}: checkpoint was made with {k}={have!r}, this run has {k}={v!r}; {hint}")
+    return ck
