@@ -226,8 +226,9 @@ def rk4_coast(t: np.ndarray, v0: np.ndarray, d_pos, d_neg, m: float, bias=0.0, c
     """Integrate ``m dv/dt = -d(v) v + bias * cz`` with classical RK4 on the sample times.
 
     ``t`` (S, N) [s] sample times of S trials (rows padded with NaN after their end),
-    ``v0`` (S,) initial velocities; ``d_pos``/``d_neg``/``bias`` scalars or (B, 1) arrays
-    for B parameter sets; ``m`` [kg or kg m^2]; ``cz`` (S, N) held over each interval
+    ``v0`` (S,) or (B, S) initial velocities [m/s or rad/s]; ``d_pos``/``d_neg``/``bias``
+    [N s/m or N m s/rad; N or N m] scalars or (B, 1) arrays for B parameter sets;
+    ``m`` [kg or kg m^2]; ``cz`` (S, N) held over each interval
     (default 1). Each interval is split into equal steps of at most ``max_step`` [s].
     Returns (B, S, N) predicted velocities (NaN where ``t`` is NaN).
     """
