@@ -174,15 +174,15 @@ def _epoch(model, opt, d: _NetData, epoch: int, seed: int) -> float:
     x, y = d.t["train"]
     g = torch.Generator().manual_seed(int(seed) * 1_000_003 + 7919 * epoch + NETS.index(d.net))
     perm = torch.randperm(len(x), generator=g).to(x.device)
-    tot = 0.0
+    tot = torch.zeros((), device=x.device)  # accumulated on the device: no sync per batch
     for i in range(0, len(x), d.batch):
         idx = perm[i:i + d.batch]
         loss = torch.nn.functional.mse_loss(model.forward_net(d.net, x[idx], normalised_output=True), y[idx])
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-        tot += float(loss.detach()) * len(idx)
-    return tot / len(x)
+        tot += loss.detach() * len(idx)
+    return float(tot) / len(x)
 
 
 def _test_rmse(model, d: _NetData, chunk: int) -> dict[str, float]:
@@ -204,6 +204,15 @@ def _default_vehicle() -> str:
     from .file import vehicle_identity
 
     return vehicle_identity(load_vehicle(resolve_asset(REFERENCE_VEHICLE)))
+
+
+def _library_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("corl_warp")
+    except PackageNotFoundError:
+        return "unknown"
 
 
 def _state_cpu(sd: dict) -> dict:
@@ -294,7 +303,8 @@ def train_sdm(linear_table, angular_table, out: str | os.PathLike,
     save_sdm(out, model, vehicle=vehicle, training_range={n: d.range for n, d in data.items()},
              datasets={n: d.info for n, d in data.items()}, hyperparameters=hp, curves=curves,
              best_epoch={n: best[n]["epoch"] for n in NETS}, test_rmse=test_rmse,
-             extra={"best_val_loss": {n: best[n]["val"] for n in NETS}})
+             extra={"best_val_loss": {n: best[n]["val"] for n in NETS}, "trained_on": str(device),
+                    "library_version": _library_version()})
     ckpt_path.unlink(missing_ok=True)
     from .file import load_sdm
 
