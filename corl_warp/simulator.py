@@ -243,11 +243,21 @@ class Simulator:
         if nu.shape != (self.num_worlds, 6):
             raise InputError(f"hydro_wrench needs ({self.num_worlds}, 6) velocities, got {nu.shape}")
         self.set_states(identity_states(self.num_worlds, nu))
+        return self.wrench(roles=roles, added_mass=True).astype(np.float64)
+
+    def wrench(self, roles=("hydrostatic", "hydrodynamic"), thrusters: bool = False, added_mass: bool = False
+               ) -> np.ndarray:
+        """Sum of the wrenches of the effects with the given roles at the current state:
+        (N, 6) world frame, force [N] and torque about the COM [N m]. ``thrusters`` adds the
+        thrust for the current commands (advancing a lag by one substep); ``added_mass`` adds
+        the steady load -C_A(nu_r) nu_r. Weight and the added-mass fold are not applied."""
         state = self.state_0
         state.body_f.zero_()
         for e in self.effects:
             if e.role in roles:
                 e.apply(self, state)
-        if self.fold_added_mass and "hydrodynamic" in roles:
+        if thrusters:
+            eval_thrusters(self, state, self.dt / self.substeps)
+        if added_mass and self.fold_added_mass:
             eval_added_mass_wrench(self, state)
-        return state.body_f.numpy().astype(np.float64)
+        return state.body_f.numpy().copy()

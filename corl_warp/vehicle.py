@@ -34,7 +34,7 @@ def resolve_asset(name: str | Path, relative_to: Path | None = None) -> Path:
     raise InputError(f"file '{name}' not found (looked in: {tried})")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Vehicle:
     """A rigid vehicle as described by its USD file.
 
@@ -60,6 +60,9 @@ class Vehicle:
     thruster_exponent: np.ndarray  # (T,) [-]
     hull_vertices: np.ndarray  # (V, 3) [m]
     hull_faces: np.ndarray  # (F, 3) int
+
+    def __repr__(self) -> str:
+        return f"Vehicle('{self.path.name}', mass={self.mass} kg, volume={self.volume} m^3, thrusters={self.num_thrusters})"
 
     @property
     def num_thrusters(self) -> int:

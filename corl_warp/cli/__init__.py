@@ -34,6 +34,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    import warp as wp
+
+    wp.config.quiet = True  # no per-module compile chatter on the command line
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

@@ -137,21 +137,23 @@ def _check_duplicates(path, names) -> None:
         raise InputError(f"{path}: duplicate column name(s) in the header: {', '.join(repr(d) for d in dup)}")
 
 
-def read_wrench_table(path: str | os.PathLike) -> pd.DataFrame:
+def read_wrench_table(path: str | os.PathLike, require_wrench: bool = True) -> pd.DataFrame:
     """Read and validate a wrench table (CSV or Parquet, by suffix).
 
     Returns a DataFrame with columns u v w p q r Fx Fy Fz Mx My Mz as float64
     ([m/s], [rad/s], [N], [N m]; body frame, moments about the COM), ``kind`` and ``case``
     as strings where present, and any extra columns as read. Raises InputError naming the
     file and the column/row on a missing or duplicate column, a non-numeric or non-finite
-    value, a bad or inconsistent ``kind``, or an empty table.
+    value, a bad or inconsistent ``kind``, or an empty table. With ``require_wrench=False`` only
+    the velocity columns are required (a table of query velocities); wrench columns present
+    are still validated.
     """
     path = Path(path)
     fmt = _format(path)
     if not path.is_file():
         raise InputError(f"wrench table '{path}' does not exist")
     df, rows = _read_csv(path) if fmt == "csv" else _read_parquet(path)
-    return _validate(df, str(path), rows)
+    return _validate(df, str(path), rows, require_wrench)
 
 
 def validate_wrench_table(df: pd.DataFrame, source: str = "<DataFrame>") -> pd.DataFrame:
@@ -164,20 +166,23 @@ def validate_wrench_table(df: pd.DataFrame, source: str = "<DataFrame>") -> pd.D
     return _validate(df.reset_index(drop=True), source, _Rows(False))
 
 
-def _validate(df: pd.DataFrame, where: str, rows: _Rows) -> pd.DataFrame:
+def _validate(df: pd.DataFrame, where: str, rows: _Rows, require_wrench: bool = True) -> pd.DataFrame:
     cols = [str(c) for c in df.columns]
-    missing = [c for c in REQUIRED_COLUMNS if c not in cols]
+    required = REQUIRED_COLUMNS if require_wrench else VELOCITY_COLUMNS
+    missing = [c for c in required if c not in cols]
     if missing:
         lower = {c.lower(): c for c in cols}
         hints = [f"'{m}' (found '{lower[m.lower()]}': names are case-sensitive)" if m.lower() in lower else f"'{m}'"
                  for m in missing]
         raise InputError(f"{where}: missing required column(s) {', '.join(hints)}; "
-                         f"a wrench table needs {' '.join(REQUIRED_COLUMNS)} (columns found: {', '.join(cols)})")
+                         f"a {'wrench' if require_wrench else 'velocity'} table needs {' '.join(required)} "
+                         f"(columns found: {', '.join(cols)})")
     if len(df) == 0:
         raise InputError(f"{where}: the table has no data rows")
     out = df.copy()
     for c in REQUIRED_COLUMNS:
-        out[c] = _numeric_column(df[c], c, where, rows)
+        if c in cols:
+            out[c] = _numeric_column(df[c], c, where, rows)
     if "kind" in out.columns:
         out["kind"] = _kind_column(out, where, rows)
     if "case" in out.columns:

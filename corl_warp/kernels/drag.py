@@ -139,7 +139,7 @@ class LinearDrag(_DragEffect):
             raise InputError(f"{self.where}: 'd_pos' and 'd_neg' go together")
         if "d" in given:
             given = dict(given)
-            given["d_pos"] = given["d_neg"] = given.pop("d")
+            given["d_pos"] = given["d_neg"] = self._validate(self.param("d"), given.pop("d"))
         return given
 
     def defaults(self, vehicle):

@@ -1,0 +1,68 @@
+"""`corl-warp simulate` and `corl-warp wrench`: run a model on commands, or evaluate its wrench on a table."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def register(sub) -> None:
+    p = sub.add_parser("simulate", help="run one vehicle from rest under a command sequence; write a trajectory log")
+    p.add_argument("--model", required=True, help="model file (TOML)")
+    p.add_argument("--commands", required=True, help="CSV/Parquet with columns t, cmd0..cmd5 (held until the next row)")
+    p.add_argument("--out", required=True, help="trajectory log to write (CSV or Parquet)")
+    p.add_argument("--dt", type=float, default=0.02, help="control/log step [s] (default 0.02)")
+    p.add_argument("--substeps", type=int, default=2, help="physics substeps per step (default 2)")
+    p.add_argument("--duration", type=float, default=None, help="[s] (default: the last command time)")
+    p.set_defaults(func=run_simulate)
+
+    p = sub.add_parser("wrench", help="evaluate the model's hydrodynamic wrench at a table's body velocities")
+    p.add_argument("--model", required=True, help="model file (TOML)")
+    p.add_argument("--table", required=True, help="CSV/Parquet with columns u v w p q r (wrench columns optional)")
+    p.add_argument("--out", required=True, help="table to write: the input with Fx..Mz from the model")
+    p.set_defaults(func=run_wrench)
+
+
+def _device(args):
+    return args.device
+
+
+def run_simulate(args) -> int:
+    import warp as wp
+
+    from ..io.logs import write_log
+    from ..model import load_model
+    from ..rollout import read_commands, simulate_commands
+
+    wp.config.quiet = True
+    model = load_model(args.model)
+    t, cmd = read_commands(args.commands, model.vehicle.num_thrusters)
+    log = simulate_commands(model, t, cmd, dt=args.dt, substeps=args.substeps, duration=args.duration,
+                            device=_device(args))
+    write_log(log, args.out)
+    last = log.iloc[-1]
+    print(f"wrote {args.out}: {len(log)} rows, t = {log.t.iloc[0]:.2f}..{last.t:.2f} s; final position "
+          f"({last.x:.3f}, {last.y:.3f}, {last.z:.3f}) m, surge {last.u:.3f} m/s")
+    return 0
+
+
+def run_wrench(args) -> int:
+    import numpy as np
+    import warp as wp
+
+    from ..io.tables import VELOCITY_COLUMNS, WRENCH_COLUMNS, read_wrench_table
+    from ..model import load_model
+    from ..rollout import write_table
+    from ..simulator import Simulator
+
+    wp.config.quiet = True
+    model = load_model(args.model)
+    table = read_wrench_table(args.table, require_wrench=False)
+    nu = table[list(VELOCITY_COLUMNS)].to_numpy(dtype=np.float32)
+    sim = Simulator(model, num_worlds=len(nu), device=_device(args), check_every=0)
+    wrench = sim.hydro_wrench(nu)
+    out = table.copy()
+    for k, c in enumerate(WRENCH_COLUMNS):
+        out[c] = wrench[:, k]
+    write_table(out, Path(args.out))
+    print(f"wrote {args.out}: {len(out)} rows, model {', '.join(model.effect_names) or '(no effects)'}")
+    return 0
