@@ -1,0 +1,28 @@
+"""Training and evaluation of pose controllers with rsl-rl PPO.
+
+- :mod:`corl_warp.train.env`: :class:`AUVPoseEnv`, the rsl-rl ``VecEnv`` of the pose task, and
+  :class:`PoseEnvConfig`.
+- :mod:`corl_warp.train.rewards`: the paper's rewards (Warp functions + numpy references).
+- :mod:`corl_warp.train.randomization`: buoyancy domain randomisation and payloads.
+- :mod:`corl_warp.train.runner`: :func:`train` (rsl-rl ``OnPolicyRunner``).
+- :mod:`corl_warp.train.evaluate`: :func:`evaluate` a TorchScript policy on held-out episodes.
+
+Names are imported lazily (torch and rsl-rl are heavy).
+"""
+
+from __future__ import annotations
+
+import importlib
+
+__all__ = ["AUVPoseEnv", "PoseEnvConfig", "TrainConfig", "TrainResult", "train", "EvalConfig", "evaluate",
+           "reward_spec", "REWARDS", "payload_mass_properties"]
+
+_WHERE = {"AUVPoseEnv": "env", "PoseEnvConfig": "env", "TrainConfig": "runner", "TrainResult": "runner",
+          "train": "runner", "EvalConfig": "evaluate", "evaluate": "evaluate", "reward_spec": "rewards",
+          "REWARDS": "rewards", "payload_mass_properties": "randomization"}
+
+
+def __getattr__(name: str):
+    if name in _WHERE:
+        return getattr(importlib.import_module(f"{__name__}.{_WHERE[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

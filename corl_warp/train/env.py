@@ -1,0 +1,549 @@
+"""The pose-regulation task as an rsl-rl ``VecEnv``: N worlds of one :class:`~corl_warp.simulator.Simulator`.
+
+Episode (paper "PPO and task"): 10 s at dt = 0.02 s (500 control steps). The goal pose is a
+position (``goal_pos``, the origin by default) and an orientation of random yaw (roll = pitch = 0).
+The vehicle spawns at rest at a position uniform in the ball of 5 m about the goal, with yaw
+uniform in [-pi, pi] and roll and pitch uniform in +/-15 deg: the vehicle is passively stable in
+roll and pitch (COB 1 cm above the COM), so large tilts are not realistic starts, and a small
+range still teaches the policy to level itself.
+
+Observation (17 float32, group "policy"): goal orientation quaternion (4), current orientation
+quaternion (4) (both xyzw, world-from-body, sign chosen so that qw >= 0), body-frame linear
+velocity [m/s] (3), body-frame angular velocity [rad/s] (3), goal position minus COM position in
+the body frame [m] (3). Actions: 6 thruster commands, clipped to [-1, 1] here (rsl-rl never
+clips).
+
+Termination: time-out at ``max_episode_length`` (``extras["time_outs"]``, also in ``dones``);
+failure when the COM leaves the 10 m ball about the goal, or when the simulator's health kernel
+flags the world (non-finite or out-of-range state; counted in ``extras["log"]["Episode/nan_resets"]``;
+its reward is 0). Finished worlds are reset inside the same kernel (per-world randomness from
+``wp.rand_init(seed, world)`` with a seed that changes every step), together with their
+domain randomisation (:mod:`corl_warp.train.randomization`). All per-step work is Warp kernels.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+import warp as wp
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+from ..errors import InputError
+from ..kernels.state import STATE_WIDTH
+from ..simulator import Simulator
+from .randomization import (MassProperties, buoyancy_arrays, payload_mass_properties, per_world_buoyancy,
+                            private_model, sample_attitude, sample_ball)
+from .rewards import Coeffs, orientation_error, quat_canonical, reward_func, reward_spec
+
+__all__ = ["PoseEnvConfig", "AUVPoseEnv", "OBS_NAMES", "FAIL_NONE", "FAIL_RANGE", "FAIL_UNHEALTHY"]
+
+OBS_NAMES = ("qg_x", "qg_y", "qg_z", "qg_w", "q_x", "q_y", "q_z", "q_w", "u", "v", "w", "p", "q", "r",
+             "dx_b", "dy_b", "dz_b")
+NUM_OBS = len(OBS_NAMES)
+
+FAIL_NONE = wp.constant(0)  # episode still running, or ended by time-out
+FAIL_RANGE = wp.constant(1)  # left the fail radius
+FAIL_UNHEALTHY = wp.constant(2)  # non-finite or out-of-range state (simulator health kernel)
+
+
+@dataclass
+class PoseEnvConfig:
+    """Flat configuration of :class:`AUVPoseEnv` (turned into a dict only for rsl-rl)."""
+
+    num_envs: int = 1024  # parallel worlds
+    dt: float = 0.02  # [s] control step
+    substeps: int = 2  # physics substeps per control step
+    episode_length_s: float = 10.0  # [s]
+    reward: str = "balanced"  # conservative | balanced | aggressive | survey
+    spawn_radius: float = 5.0  # [m] start position uniform in this ball about the goal
+    spawn_yaw_range: float = math.pi  # [rad] start yaw uniform in +/- this
+    spawn_tilt_range: float = math.radians(15.0)  # [rad] start roll and pitch uniform in +/- this
+    goal_yaw_range: float = math.pi  # [rad] goal yaw uniform in +/- this (goal roll = pitch = 0)
+    fail_radius: float = 10.0  # [m] failure when the COM is farther than this from the goal
+    success_pos: float = 0.20  # [m] success tolerance on ||p||
+    success_ori_deg: float = 25.0  # [deg] success tolerance on the orientation error
+    success_hold_s: float = 1.0  # [s] tolerances must hold over the last this-long of the episode
+    dr_volume_frac: float = 0.01  # [-] volume uniform in V0 (1 +/- this) per reset; 0 = off
+    dr_cob_radius: float = 0.01  # [m] COB offset += uniform in a ball of this radius per reset; 0 = off
+    payload_mass: float = 0.0  # [kg] point payload (0 = none)
+    payload_x: float = -0.35  # [m] payload position, body frame, from the nominal COM (stern)
+    payload_y: float = 0.0  # [m]
+    payload_z: float = 0.0  # [m]
+    payload_volume: float = 0.0  # [m^3] the payload's own displaced volume
+    seed: int = 0  # seed of the spawn / goal / DR streams
+    seed_stream: int = 0  # 0 training, 1 evaluation: disjoint random streams for one seed
+
+    def validate(self) -> None:
+        if self.num_envs < 1:
+            raise InputError(f"num_envs must be >= 1, got {self.num_envs}")
+        if self.dt <= 0 or self.episode_length_s < self.dt:
+            raise InputError(f"need dt > 0 and episode_length_s >= dt (got {self.dt}, {self.episode_length_s})")
+        for name in ("spawn_radius", "fail_radius", "dr_volume_frac", "dr_cob_radius", "payload_mass",
+                     "payload_volume", "success_hold_s"):
+            if getattr(self, name) < 0:
+                raise InputError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.dr_volume_frac >= 1.0:
+            raise InputError(f"dr_volume_frac must be < 1, got {self.dr_volume_frac}")
+        reward_spec(self.reward)
+
+
+# -- seeds ---------------------------------------------------------------------------------
+_M64 = (1 << 64) - 1
+
+
+def _splitmix64(x: int) -> int:
+    x = (x + 0x9E3779B97F4A7C15) & _M64
+    x = ((x ^ (x >> 30)) * 0xBF58476D1CE4E5B9) & _M64
+    x = ((x ^ (x >> 27)) * 0x94D049BB133111EB) & _M64
+    return x ^ (x >> 31)
+
+
+def step_seed(seed: int, stream: int, counter: int) -> int:
+    """A 31-bit kernel seed for (seed, stream, counter); streams never share seeds in practice."""
+    return _splitmix64(_splitmix64(_splitmix64(seed & _M64) ^ (stream & _M64)) ^ (counter & _M64)) & 0x7FFFFFFF
+
+
+# -- kernels -------------------------------------------------------------------------------
+@wp.func
+def spawn_world(
+    i: int,
+    seed: int,
+    # Task parameters:
+    spawn_radius: float,
+    spawn_yaw: float,
+    spawn_tilt: float,
+    goal_yaw: float,
+    dr_vol: float,
+    dr_cob: float,
+    has_dr: int,
+    # Nominal buoyancy per world:
+    vol0: wp.array[float],
+    cob0: wp.array[wp.vec3],
+    # Out:
+    state: wp.array2d[float],
+    goal_pos: wp.array[wp.vec3],
+    goal_quat: wp.array[wp.quat],
+    volume: wp.array[float],
+    cob: wp.array[wp.vec3],
+):
+    """New goal orientation, start pose at rest (row ``i`` of ``state``), and DR draws for world i."""
+    s = wp.rand_init(seed, i)
+    qg, s = sample_attitude(s, goal_yaw, 0.0)
+    goal_quat[i] = qg
+    d, s = sample_ball(s, spawn_radius)
+    x = goal_pos[i] + d
+    q, s = sample_attitude(s, spawn_yaw, spawn_tilt)
+    for k in range(3):
+        state[i, k] = x[k]
+    for k in range(4):
+        state[i, 3 + k] = q[k]
+    for k in range(6):
+        state[i, 7 + k] = 0.0
+    if has_dr != 0:
+        volume[i] = vol0[i] * (1.0 + wp.randf(s, -dr_vol, dr_vol))
+        off, s = sample_ball(s, dr_cob)
+        cob[i] = cob0[i] + off
+
+
+@wp.kernel
+def clip_actions_kernel(actions: wp.array2d[float], commands: wp.array2d[float]):
+    i, j = wp.tid()
+    commands[i, j] = wp.clamp(actions[i, j], -1.0, 1.0)
+
+
+@wp.kernel
+def reset_kernel(
+    mask: wp.array[wp.int32],
+    seed: int,
+    # Task parameters:
+    spawn_radius: float,
+    spawn_yaw: float,
+    spawn_tilt: float,
+    goal_yaw: float,
+    dr_vol: float,
+    dr_cob: float,
+    has_dr: int,
+    vol0: wp.array[float],
+    cob0: wp.array[wp.vec3],
+    # Out:
+    state: wp.array2d[float],
+    goal_pos: wp.array[wp.vec3],
+    goal_quat: wp.array[wp.quat],
+    volume: wp.array[float],
+    cob: wp.array[wp.vec3],
+    ep_len: wp.array[wp.int32],
+    hold: wp.array[wp.int32],
+    effort: wp.array[float],
+):
+    i = wp.tid()
+    if mask[i] == 0:
+        return
+    spawn_world(i, seed, spawn_radius, spawn_yaw, spawn_tilt, goal_yaw, dr_vol, dr_cob, has_dr, vol0, cob0,
+                state, goal_pos, goal_quat, volume, cob)
+    ep_len[i] = 0
+    hold[i] = 0
+    effort[i] = 0.0
+
+
+@wp.func
+def finite_row(state: wp.array2d[float], i: int):
+    ok = bool(True)
+    for k in range(13):
+        if not wp.isfinite(state[i, k]):
+            ok = False
+    return ok
+
+
+_POST_STEP_KERNELS: dict = {}
+
+
+def post_step_kernel(kind: str):
+    """The per-step kernel (reward, termination, auto-reset) specialised for a reward kind."""
+    if kind in _POST_STEP_KERNELS:
+        return _POST_STEP_KERNELS[kind]
+    reward = reward_func(kind)
+
+    @wp.kernel(module="unique")
+    def kernel(
+        seed: int,
+        # Reward and task parameters:
+        coeffs: Coeffs,
+        dt: float,
+        max_len: int,
+        fail_radius: float,
+        success_pos: float,
+        success_ori: float,
+        spawn_radius: float,
+        spawn_yaw: float,
+        spawn_tilt: float,
+        goal_yaw: float,
+        dr_vol: float,
+        dr_cob: float,
+        has_dr: int,
+        vol0: wp.array[float],
+        cob0: wp.array[wp.vec3],
+        # Simulator in:
+        commands: wp.array2d[float],
+        bad_step: wp.array[int],
+        # In/out: states (N, 13) as read, reset rows rewritten; episode bookkeeping
+        state: wp.array2d[float],
+        goal_pos: wp.array[wp.vec3],
+        goal_quat: wp.array[wp.quat],
+        volume: wp.array[float],
+        cob: wp.array[wp.vec3],
+        ep_len: wp.array[wp.int32],
+        hold: wp.array[wp.int32],
+        effort: wp.array[float],
+        # Out: this step
+        rew: wp.array[float],
+        done: wp.array[wp.bool],
+        time_out: wp.array[wp.bool],
+        fail_code: wp.array[wp.int32],
+        err_pos: wp.array[float],
+        err_ori: wp.array[float],
+        mask: wp.array[wp.int32],
+        # Out: the episode that just ended (valid where done)
+        term_pos: wp.array[float],
+        term_ori: wp.array[float],
+        term_effort: wp.array[float],
+        term_hold: wp.array[wp.int32],
+    ):
+        i = wp.tid()
+        x = wp.vec3(state[i, 0], state[i, 1], state[i, 2])
+        q = wp.normalize(wp.quat(state[i, 3], state[i, 4], state[i, 5], state[i, 6]))
+        v = wp.vec3(state[i, 7], state[i, 8], state[i, 9])
+        w = wp.vec3(state[i, 10], state[i, 11], state[i, 12])
+        a2 = float(0.0)
+        for j in range(commands.shape[1]):
+            a2 += commands[i, j] * commands[i, j]
+        p = x - goal_pos[i]
+        qg = goal_quat[i]
+        d = wp.length(p)
+        e_ori = orientation_error(q, qg)
+        r = wp.static(reward)(p, q, qg, v, w, a2, coeffs)
+        bad = bad_step[i] >= 0 or not finite_row(state, i) or not wp.isfinite(r)
+        code = int(FAIL_NONE)
+        if bad:
+            code = FAIL_UNHEALTHY
+            r = 0.0
+            d = float(1.0e9)
+            e_ori = wp.pi
+        elif d > fail_radius:
+            code = FAIL_RANGE
+        n = int(ep_len[i]) + 1
+        eff = effort[i] + dt * a2
+        h = int(0)
+        if d <= success_pos and e_ori <= success_ori:
+            h = int(hold[i]) + 1
+        failed = code != FAIL_NONE
+        to = n >= max_len and not failed
+        rew[i] = r
+        done[i] = failed or to
+        time_out[i] = to
+        fail_code[i] = code
+        err_pos[i] = d
+        err_ori[i] = e_ori
+        if failed or to:
+            term_pos[i] = d
+            term_ori[i] = e_ori
+            term_effort[i] = eff
+            term_hold[i] = wp.int32(h)
+            spawn_world(i, seed, spawn_radius, spawn_yaw, spawn_tilt, goal_yaw, dr_vol, dr_cob, has_dr, vol0, cob0,
+                        state, goal_pos, goal_quat, volume, cob)
+            mask[i] = 1
+            n = 0
+            eff = 0.0
+            h = 0
+        else:
+            mask[i] = 0
+        ep_len[i] = wp.int32(n)
+        effort[i] = eff
+        hold[i] = wp.int32(h)
+
+    _POST_STEP_KERNELS[kind] = kernel
+    return kernel
+
+
+@wp.kernel
+def observation_kernel(
+    state: wp.array2d[float],
+    goal_pos: wp.array[wp.vec3],
+    goal_quat: wp.array[wp.quat],
+    # Out (N, 17):
+    obs: wp.array2d[float],
+):
+    i = wp.tid()
+    x = wp.vec3(state[i, 0], state[i, 1], state[i, 2])
+    q = quat_canonical(wp.normalize(wp.quat(state[i, 3], state[i, 4], state[i, 5], state[i, 6])))
+    qg = quat_canonical(goal_quat[i])
+    dx = wp.quat_rotate_inv(q, goal_pos[i] - x)
+    for k in range(4):
+        obs[i, k] = qg[k]
+        obs[i, 4 + k] = q[k]
+    for k in range(6):
+        obs[i, 8 + k] = state[i, 7 + k]
+    for k in range(3):
+        obs[i, 14 + k] = dx[k]
+
+
+# -- the env -------------------------------------------------------------------------------
+class AUVPoseEnv(VecEnv):
+    """rsl-rl ``VecEnv`` for the pose task (see module docstring).
+
+    Args:
+        model: the :class:`~corl_warp.model.HydroModel` (copied; the caller's is not modified).
+        cfg: :class:`PoseEnvConfig`.
+        device: Warp/torch device ("cpu", "cuda:0"); default Warp's preferred device.
+    """
+
+    def __init__(self, model, cfg: PoseEnvConfig | None = None, device=None):
+        cfg = cfg or PoseEnvConfig()
+        cfg.validate()
+        wp.init()
+        self.config = cfg
+        self.cfg = asdict(cfg)  # rsl-rl's Logger and W&B read this
+        self.reward = reward_spec(cfg.reward)
+        wdev = wp.get_device(device)
+        self.device = str(wdev)  # "cpu" | "cuda:0": the same string for Warp and torch
+        n = self.num_envs = int(cfg.num_envs)
+        self.num_actions = model.vehicle.num_thrusters
+        self.num_obs = NUM_OBS
+        self.max_episode_length = int(round(cfg.episode_length_s / cfg.dt))
+        self.hold_steps = max(1, int(round(cfg.success_hold_s / cfg.dt)))
+
+        self.model = private_model(model)
+        self.dr = cfg.dr_volume_frac > 0 or cfg.dr_cob_radius > 0
+        buoy = self.model.effect("buoyancy")
+        if buoy is not None:
+            per_world_buoyancy(self.model, n)
+        elif self.dr or cfg.payload_volume > 0:
+            per_world_buoyancy(self.model, n)  # raises: names the missing effect
+        self.sim = Simulator(self.model, n, device=wdev, dt=cfg.dt, substeps=cfg.substeps, check_every=0)
+
+        with wp.ScopedDevice(wdev):
+            z = lambda *shape, dtype=float: wp.zeros(shape, dtype=dtype)  # noqa: E731
+            self._state = z(n, STATE_WIDTH)
+            self._goal_pos = z(n, dtype=wp.vec3)  # [m] world frame
+            self._goal_quat = wp.array(np.tile(np.array([0, 0, 0, 1], np.float32), (n, 1)), dtype=wp.quat)
+            self._ep_len = z(n, dtype=wp.int32)
+            self._hold = z(n, dtype=wp.int32)
+            self._effort = z(n)
+            self._rew = z(n)
+            self._done = z(n, dtype=wp.bool)
+            self._time_out = z(n, dtype=wp.bool)
+            self._fail_code = z(n, dtype=wp.int32)
+            self._err_pos = z(n)
+            self._err_ori = z(n)
+            self._mask = z(n, dtype=wp.int32)
+            self._term_pos = z(n)
+            self._term_ori = z(n)
+            self._term_effort = z(n)
+            self._term_hold = z(n, dtype=wp.int32)
+            self._obs = z(n, NUM_OBS)
+            self._apply_mass_properties(buoy)
+
+        t = wp.to_torch
+        self._ep_len_t = t(self._ep_len)
+        self._rew_t, self._done_t, self._time_out_t = t(self._rew), t(self._done), t(self._time_out)
+        self._fail_code_t, self._err_pos_t, self._err_ori_t = t(self._fail_code), t(self._err_pos), t(self._err_ori)
+        self._term_pos_t, self._term_ori_t = t(self._term_pos), t(self._term_ori)
+        self._term_effort_t, self._term_hold_t = t(self._term_effort), t(self._term_hold)
+        self._obs_t = t(self._obs)
+        self.totals = {k: torch.zeros((), dtype=torch.int64, device=self.device)
+                       for k in ("episodes", "timeouts", "successes", "out_of_range", "nan_resets")}
+        self._coeffs = self.reward.warp_coeffs()
+        self._post_kernel = post_step_kernel(self.reward.kind)
+        self._counter = 0
+        self.reset()
+
+    # -- setup ---------------------------------------------------------------------------
+    def _apply_mass_properties(self, buoy) -> None:
+        cfg, n, m = self.config, self.num_envs, self.sim.model
+        if buoy is not None:
+            vol = buoy.values["volume"].reshape(-1)[0]
+            cob = buoy.values["cob"].reshape(-1, 3)[0]
+        else:
+            vol, cob = 0.0, np.zeros(3)
+        base = MassProperties(float(m.body_mass.numpy()[0]), m.body_com.numpy()[0].astype(np.float64),
+                              m.body_inertia.numpy()[0].astype(np.float64), float(vol), np.asarray(cob, np.float64))
+        props = base
+        if cfg.payload_mass > 0 or cfg.payload_volume > 0:
+            props = payload_mass_properties(base, cfg.payload_mass, (cfg.payload_x, cfg.payload_y, cfg.payload_z),
+                                            cfg.payload_volume)
+            self.sim.set_mass_properties(mass=props.mass, com=props.com, inertia=props.inertia)
+        self.mass_properties = props
+        self._vol0 = wp.array(np.full(n, props.volume, np.float32), dtype=float)
+        self._cob0 = wp.array(np.tile(props.cob_from_com.astype(np.float32), (n, 1)), dtype=wp.vec3)
+        if buoy is not None:
+            self._volume, self._cob = buoyancy_arrays(buoy)
+            self._volume.assign(self._vol0)  # nominal (incl. payload) until the first draw
+            self._cob.assign(self._cob0)
+        else:
+            self._volume, self._cob = wp.zeros(1, dtype=float), wp.zeros(1, dtype=wp.vec3)
+        self._has_dr = int(buoy is not None)  # spawns write nominal + draws (draws are 0 with DR off)
+
+    def _task_args(self) -> list:
+        c = self.config
+        return [c.spawn_radius, c.spawn_yaw_range, c.spawn_tilt_range, c.goal_yaw_range,
+                c.dr_volume_frac, c.dr_cob_radius, self._has_dr, self._vol0, self._cob0]
+
+    def _next_seed(self) -> int:
+        self._counter += 1
+        return step_seed(self.config.seed, self.config.seed_stream, self._counter)
+
+    # -- rsl-rl VecEnv -------------------------------------------------------------------
+    @property
+    def episode_length_buf(self) -> torch.Tensor:
+        """(N,) int32 steps into the current episode; a view of the Warp buffer."""
+        return self._ep_len_t
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:
+        # rsl-rl reassigns it (learn(init_at_random_ep_len=True)): copy into the Warp buffer
+        self._ep_len_t.copy_(torch.as_tensor(value, device=self.device).to(self._ep_len_t.dtype))
+
+    def get_observations(self) -> TensorDict:
+        """The current observations as fresh tensors (no side effects)."""
+        return TensorDict({"policy": self._obs_t.clone()}, batch_size=[self.num_envs], device=self.device)
+
+    def reset(self, worlds=None) -> TensorDict:
+        """Start new episodes in ``worlds`` (indices or an (N,) bool mask; all when None)."""
+        mask = np.zeros(self.num_envs, np.int32)
+        if worlds is None:
+            mask[:] = 1
+        else:
+            w = torch.as_tensor(worlds).cpu().numpy() if not isinstance(worlds, np.ndarray) else worlds
+            if w.dtype == bool:
+                mask[w.reshape(-1)] = 1
+            else:
+                mask[w.astype(np.int64).reshape(-1)] = 1
+        self._mask.assign(mask)
+        self.sim.read_states(self._state)
+        seed = self._next_seed()
+        wp.launch(reset_kernel, dim=self.num_envs, device=self.device,
+                  inputs=[self._mask, seed, *self._task_args()],
+                  outputs=[self._state, self._goal_pos, self._goal_quat, self._volume, self._cob, self._ep_len,
+                           self._hold, self._effort])
+        self.sim.write_states(self._state, self._mask)
+        self._observe()
+        return self.get_observations()
+
+    def _observe(self) -> None:
+        wp.launch(observation_kernel, dim=self.num_envs, device=self.device,
+                  inputs=[self._state, self._goal_pos, self._goal_quat], outputs=[self._obs])
+
+    def step(self, actions: torch.Tensor):
+        n, t = self.num_envs, self.num_actions
+        a = actions.to(device=self.device, dtype=torch.float32).contiguous()
+        if tuple(a.shape) != (n, t):
+            raise InputError(f"actions must have shape ({n}, {t}), got {tuple(a.shape)}")
+        sim = self.sim
+        wp.launch(clip_actions_kernel, dim=(n, t), device=self.device, inputs=[wp.from_torch(a)],
+                  outputs=[sim.commands])
+        sim.step()
+        sim.read_states(self._state)
+        seed = self._next_seed()
+        c = self.config
+        wp.launch(self._post_kernel, dim=n, device=self.device,
+                  inputs=[seed, self._coeffs, c.dt, self.max_episode_length, c.fail_radius, c.success_pos,
+                          math.radians(c.success_ori_deg), *self._task_args(), sim.commands, sim.bad_step],
+                  outputs=[self._state, self._goal_pos, self._goal_quat, self._volume, self._cob, self._ep_len,
+                           self._hold, self._effort, self._rew, self._done, self._time_out, self._fail_code,
+                           self._err_pos, self._err_ori, self._mask, self._term_pos, self._term_ori,
+                           self._term_effort, self._term_hold])
+        sim.write_states(self._state, self._mask)
+        self._observe()
+        extras = {"time_outs": self._time_out_t.clone(), "log": self._log()}
+        return self.get_observations(), self._rew_t.clone(), self._done_t.clone(), extras
+
+    # -- logging -------------------------------------------------------------------------
+    def _log(self) -> dict:
+        done, code = self._done_t, self._fail_code_t
+        nan = (code == FAIL_UNHEALTHY).sum()
+        out_of_range = (code == FAIL_RANGE).sum()
+        success = self._time_out_t & (self._term_hold_t >= self.hold_steps)
+        tot = self.totals
+        tot["episodes"] += done.sum()
+        tot["timeouts"] += self._time_out_t.sum()
+        tot["successes"] += success.sum()
+        tot["out_of_range"] += out_of_range
+        tot["nan_resets"] += nan
+        log = {
+            "Metrics/step_reward": self._rew_t.mean(),
+            "Metrics/pos_err": self._err_pos_t.clamp(max=2.0 * self.config.fail_radius).mean(),
+            "Episode/nan_resets": nan.float(),  # worlds reset for NaN/explosion, per step
+            "Episode/out_of_range": out_of_range.float(),  # worlds that left the fail radius, per step
+        }
+        if bool(done.any()):
+            log["Episode/final_pos_err"] = self._term_pos_t[done].clamp(max=2.0 * self.config.fail_radius)
+            log["Episode/final_ori_err_deg"] = torch.rad2deg(self._term_ori_t[done])
+            log["Episode/control_effort"] = self._term_effort_t[done]
+            log["Episode/success"] = success[done].float()
+            log["Episode/fail_frac"] = (code[done] != FAIL_NONE).float()
+        return log
+
+    # -- views for evaluation and tests ----------------------------------------------------
+    def episode_results(self) -> dict[str, torch.Tensor]:
+        """Per-world figures of the episode that ended at the last step (valid where ``dones``):
+        final position error [m], orientation error [rad], control effort [s], success, failure code."""
+        return {"done": self._done_t.clone(), "time_out": self._time_out_t.clone(),
+                "pos_err": self._term_pos_t.clone(), "ori_err": self._term_ori_t.clone(),
+                "effort": self._term_effort_t.clone(),
+                "success": self._time_out_t & (self._term_hold_t >= self.hold_steps),
+                "fail_code": self._fail_code_t.clone()}
+
+    def goal_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """Goal positions (N, 3) [m] and orientations (N, 4) xyzw."""
+        return self._goal_pos.numpy().copy(), self._goal_quat.numpy().copy()
+
+    def buoyancy_values(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per-world volume (N,) [m^3] and COB relative to the COM (N, 3) [m] now in use."""
+        return self._volume.numpy().copy(), self._cob.numpy().copy()
+
+    def states(self) -> np.ndarray:
+        """(N, 13) vehicle states now (see :mod:`corl_warp.kernels.state`)."""
+        return self.sim.states()
