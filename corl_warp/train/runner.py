@@ -1,0 +1,322 @@
+"""PPO training of the pose task with rsl-rl (shared/notes/rsl-rl.md, shared/spec/paper.md).
+
+``train(TrainConfig(...))`` builds the model (``--drag box|linear|sdm`` or a model file), the
+:class:`~corl_warp.train.env.AUVPoseEnv`, and rsl-rl's ``OnPolicyRunner`` with the paper's PPO
+settings (5 epochs, 4 mini-batches, adaptive-KL schedule, initial lr 5e-4, gamma 0.99; the other
+values from warplab/isaac-auv-env, the note's section 6). The output folder holds TensorBoard
+logs, ``model_<it>.pt`` checkpoints (written atomically), ``model.toml`` (the model trained on),
+``config.json`` and, at the end, ``exported/policy.pt`` (TorchScript) and ``exported/policy.onnx``
+(+ ``policy.onnx.data``). One concise line is printed per iteration. Ctrl-C saves a checkpoint.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+import os
+import statistics
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..io.atomic import atomic_path, atomic_write_text
+
+__all__ = ["TrainConfig", "TrainResult", "train", "ppo_train_cfg", "resolve_model", "resolve_device",
+           "default_num_envs", "DRAG_MODELS"]
+
+DRAG_MODELS = ("box", "linear", "sdm")
+LINEAR_MODEL = "assets/models/linear_sysid.toml"
+SDM_MODEL = "assets/models/sdm.toml"
+CUDA_DEFAULT_ENVS = 10_000
+CPU_DEFAULT_ENVS = 1024
+
+
+@dataclass
+class TrainConfig:
+    """Flat training configuration (turned into rsl-rl's dict by :func:`ppo_train_cfg`)."""
+
+    drag: str = "box"  # box | linear | sdm (ignored when model is given)
+    model: str | None = None  # model file (TOML); overrides drag
+    reward: str = "balanced"  # conservative | balanced | aggressive | survey
+    num_envs: int | None = None  # parallel worlds; default 10,000 on CUDA, 1024 on the CPU
+    iterations: int = 300  # PPO iterations (each num_envs * num_steps_per_env samples)
+    out: str = "runs/train"  # output folder
+    resume: str | None = None  # checkpoint to resume from
+    seed: int = 0
+    device: str | None = None  # "cpu", "cuda", "cuda:0"; default CUDA when available
+    num_steps_per_env: int = 24  # rollout length per iteration
+    save_interval: int = 50  # [iterations] between checkpoints
+    # PPO (paper + note section 6)
+    num_learning_epochs: int = 5
+    num_mini_batches: int = 4
+    learning_rate: float = 5.0e-4  # initial; the adaptive schedule moves it within [1e-5, 1e-2]
+    desired_kl: float = 0.01
+    gamma: float = 0.99
+    lam: float = 0.95
+    clip_param: float = 0.2
+    entropy_coef: float = 0.0
+    value_loss_coef: float = 1.0
+    max_grad_norm: float = 1.0
+    init_std: float = 1.0  # initial action std
+    hidden_dims: tuple[int, ...] = (64, 64)  # actor and critic MLPs, ELU
+    obs_normalization: bool = False  # isaac-auv-env: empirical_normalization=False
+    check_for_nan: bool = True
+    # task
+    dr_volume_frac: float = 0.01  # [-] (0.02 for the payload range)
+    dr_cob_radius: float = 0.01  # [m] (0.02 for the payload range)
+    payload_mass: float = 0.0  # [kg] payload at the stern during training
+    export: bool = True  # TorchScript + ONNX at the end
+    verbose: bool = False  # print rsl-rl's full block per iteration too
+
+
+@dataclass
+class TrainResult:
+    out: Path
+    checkpoint: Path | None
+    history: list[dict] = field(default_factory=list)
+    exported: dict[str, Path] = field(default_factory=dict)
+    interrupted: bool = False
+    seconds: float = 0.0
+
+
+def ppo_train_cfg(cfg: TrainConfig) -> dict:
+    """rsl-rl 5.5.1's ``train_cfg`` dict (the layout of shared/notes/rsl-rl.md section 2)."""
+    hidden = [int(h) for h in cfg.hidden_dims]
+    return {
+        "num_steps_per_env": int(cfg.num_steps_per_env),
+        "save_interval": int(cfg.save_interval),
+        "run_name": f"pose_{cfg.drag if cfg.model is None else Path(cfg.model).stem}_{cfg.reward}",
+        "logger": "tensorboard",
+        "check_for_nan": bool(cfg.check_for_nan),
+        "torch_compile_mode": None,
+        "obs_groups": {"actor": ["policy"], "critic": ["policy"]},
+        "algorithm": {
+            "class_name": "PPO",
+            "num_learning_epochs": int(cfg.num_learning_epochs), "num_mini_batches": int(cfg.num_mini_batches),
+            "learning_rate": float(cfg.learning_rate), "schedule": "adaptive", "desired_kl": float(cfg.desired_kl),
+            "gamma": float(cfg.gamma), "lam": float(cfg.lam), "clip_param": float(cfg.clip_param),
+            "value_loss_coef": float(cfg.value_loss_coef), "use_clipped_value_loss": True,
+            "entropy_coef": float(cfg.entropy_coef), "max_grad_norm": float(cfg.max_grad_norm),
+            "optimizer": "adam", "normalize_advantage_per_mini_batch": False,
+            "rnd_cfg": None, "symmetry_cfg": None,
+        },
+        "actor": {
+            "class_name": "MLPModel", "hidden_dims": hidden, "activation": "elu",
+            "obs_normalization": bool(cfg.obs_normalization),
+            "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": float(cfg.init_std),
+                                 "std_type": "scalar"},
+        },
+        "critic": {"class_name": "MLPModel", "hidden_dims": hidden, "activation": "elu",
+                   "obs_normalization": bool(cfg.obs_normalization)},
+    }
+
+
+def resolve_device(device: str | None) -> str:
+    """One device string for Warp and torch: "cpu" or "cuda:<k>" (default: CUDA when both have it)."""
+    import torch
+    import warp as wp
+
+    wp.init()
+    if device is None:
+        return "cuda:0" if (wp.is_cuda_available() and torch.cuda.is_available()) else "cpu"
+    if device.startswith("cuda"):
+        if not (wp.is_cuda_available() and torch.cuda.is_available()):
+            raise InputError(f"device '{device}' asked for, but CUDA is not available to Warp and torch")
+        return device if ":" in device else "cuda:0"
+    if device != "cpu":
+        raise InputError(f"unknown device '{device}' (allowed: cpu, cuda, cuda:<k>)")
+    return device
+
+
+def default_num_envs(device: str) -> int:
+    return CUDA_DEFAULT_ENVS if str(device).startswith("cuda") else CPU_DEFAULT_ENVS
+
+
+def resolve_model(drag: str | None = "box", model: str | None = None):
+    """The hydrodynamic model: a model file, or one of the drag models by name:
+    box = buoyancy + inertia_box; linear = ``assets/models/linear_sysid.toml``;
+    sdm = ``assets/models/sdm.toml``."""
+    from ..model import load_model, model_from_effects
+    from ..vehicle import resolve_asset
+
+    if model is not None:
+        if model in DRAG_MODELS:
+            return resolve_model(model, None)
+        return load_model(resolve_asset(model))
+    if drag == "box":
+        return model_from_effects(["buoyancy", "inertia_box"])
+    if drag == "linear":
+        return load_model(resolve_asset(LINEAR_MODEL))
+    if drag == "sdm":
+        try:
+            path = resolve_asset(SDM_MODEL)
+        except InputError:
+            raise InputError(f"the SDM model file '{SDM_MODEL}' does not exist yet: pass --model FILE") from None
+        return load_model(path)
+    raise InputError(f"unknown drag model '{drag}' (allowed: {', '.join(DRAG_MODELS)})")
+
+
+def _runner_class():
+    from rsl_rl.runners import OnPolicyRunner
+
+    class Runner(OnPolicyRunner):
+        """OnPolicyRunner whose checkpoints are written atomically."""
+
+        def save(self, path, infos=None):
+            with atomic_path(path) as tmp:
+                super().save(str(tmp), infos)
+
+    return Runner
+
+
+def _mean(values) -> float:
+    import torch
+
+    vals = [v.reshape(-1).float() if isinstance(v, torch.Tensor) else torch.tensor([float(v)]) for v in values]
+    vals = [v.cpu() for v in vals if v.numel()]
+    return float(torch.cat(vals).mean()) if vals else math.nan
+
+
+def _fmt_eta(seconds: float) -> str:
+    s = int(max(0.0, seconds))
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
+
+
+def _install_progress(runner, history: list, verbose: bool, print_fn) -> None:
+    """Replace rsl-rl's per-iteration block by one line (and keep the figures in ``history``)."""
+    logger = runner.logger
+    original = logger.log
+    t0 = time.time()
+
+    def log(**kw):
+        extras = logger.ep_extras
+        pick = lambda key: [e[key] for e in extras if key in e]  # noqa: E731
+        rec = {
+            "it": int(kw["it"]),
+            "step_reward": _mean(pick("Metrics/step_reward")),
+            "pos_err": _mean(pick("Metrics/pos_err")),
+            "success": _mean(pick("Episode/success")),
+            "fail_frac": _mean(pick("Episode/fail_frac")),
+            "nan_resets": _mean(pick("Episode/nan_resets")) * len(pick("Episode/nan_resets")),
+            "mean_return": statistics.mean(logger.rewbuffer) if len(logger.rewbuffer) else math.nan,
+            "mean_episode_length": statistics.mean(logger.lenbuffer) if len(logger.lenbuffer) else math.nan,
+            "collect_s": float(kw["collect_time"]),
+            "learn_s": float(kw["learn_time"]),
+            "learning_rate": float(kw["learning_rate"]),
+            "action_std": float(kw["action_std"].detach().mean()),
+        }
+        it_s = rec["collect_s"] + rec["learn_s"]
+        rec["env_steps_per_s"] = runner.cfg["num_steps_per_env"] * runner.env.num_envs / max(rec["collect_s"], 1e-9)
+        if verbose:
+            original(**kw)
+        else:
+            with contextlib.redirect_stdout(io.StringIO()):
+                original(**kw)
+        history.append(rec)
+        done = rec["it"] + 1 - kw["start_it"]
+        eta = (time.time() - t0) / max(done, 1) * (kw["total_it"] - kw["start_it"] - done)
+        ok = "" if math.isnan(rec["success"]) else f" | success {rec['success']:.0%}"
+        print_fn(f"it {rec['it'] + 1}/{kw['total_it']} | reward/step {rec['step_reward']:.3f} | "
+                 f"return {rec['mean_return']:.1f} | pos err {rec['pos_err']:.2f} m{ok} | "
+                 f"{it_s:.2f} s/it ({rec['env_steps_per_s'] / 1e3:.0f}k env-steps/s) | lr {rec['learning_rate']:.1e} | "
+                 f"eta {_fmt_eta(eta)}", flush=True)
+
+    logger.log = log
+    if not verbose:
+        init_writer = logger.init_logging_writer
+
+        def quiet_init():
+            with contextlib.redirect_stdout(io.StringIO()):
+                init_writer()
+
+        logger.init_logging_writer = quiet_init
+
+
+def _export(runner, out: Path) -> dict[str, Path]:
+    """TorchScript and ONNX into ``out/exported``, each moved into place only when complete."""
+    dest = out / "exported"
+    dest.mkdir(parents=True, exist_ok=True)
+    files = {}
+    with atomic_path(dest / "policy.pt") as tmp:
+        runner.export_policy_to_jit(str(tmp.parent), tmp.name)
+    files["jit"] = dest / "policy.pt"
+    try:
+        with tempfile.TemporaryDirectory(dir=dest) as tmpdir:
+            with contextlib.redirect_stdout(io.StringIO()):
+                runner.export_policy_to_onnx(tmpdir, "policy.onnx")
+            for name in sorted(os.listdir(tmpdir), key=lambda s: s != "policy.onnx.data"):  # data first
+                os.replace(os.path.join(tmpdir, name), dest / name)
+        files["onnx"] = dest / "policy.onnx"
+    except Exception as e:  # ONNX export depends on optional exporter pieces; keep the JIT file
+        print(f"warning: ONNX export failed ({type(e).__name__}: {e}); the TorchScript policy is in {files['jit']}")
+    return files
+
+
+def train(cfg: TrainConfig, model=None, print_fn=print) -> TrainResult:
+    """Train a pose policy. ``model`` (a HydroModel) overrides ``cfg.drag``/``cfg.model``."""
+    import torch
+
+    from .env import AUVPoseEnv, PoseEnvConfig
+
+    t_start = time.time()
+    device = resolve_device(cfg.device)
+    torch.manual_seed(cfg.seed)
+    np.random.seed(cfg.seed % (2 ** 32))
+    model = model if model is not None else resolve_model(cfg.drag, cfg.model)
+    n = int(cfg.num_envs or default_num_envs(device))
+    env_cfg = PoseEnvConfig(num_envs=n, reward=cfg.reward, dr_volume_frac=cfg.dr_volume_frac,
+                            dr_cob_radius=cfg.dr_cob_radius, payload_mass=cfg.payload_mass, seed=cfg.seed)
+    env = AUVPoseEnv(model, env_cfg, device=device)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    model.save(out / "model.toml")
+    train_cfg = ppo_train_cfg(cfg)
+    atomic_write_text(out / "config.json", json.dumps(
+        {"train": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()},
+         "env": env.cfg, "effects": model.effect_names, "device": device, "obs": list(_obs_names()),
+         "rsl_rl": train_cfg}, indent=2, default=str) + "\n")
+
+    quiet = contextlib.nullcontext() if cfg.verbose else contextlib.redirect_stdout(io.StringIO())
+    with quiet:  # rsl-rl prints the networks here
+        runner = _runner_class()(env, json.loads(json.dumps(train_cfg)), log_dir=str(out), device=device)
+    with contextlib.suppress(Exception):
+        import corl_warp
+
+        runner.add_git_repo_to_log(corl_warp.__file__)
+    if cfg.resume:
+        runner.load(cfg.resume, map_location=device)
+        runner.current_learning_iteration += 1  # do not repeat (and overwrite) the loaded iteration
+        print_fn(f"resumed from {cfg.resume} at iteration {runner.current_learning_iteration}")
+    history: list[dict] = []
+    _install_progress(runner, history, cfg.verbose, print_fn)
+    print_fn(f"training {n} envs on {device}: drag {cfg.drag if cfg.model is None else cfg.model}, "
+             f"reward {cfg.reward}, {cfg.iterations} iterations x {cfg.num_steps_per_env} steps -> {out}")
+    interrupted = False
+    checkpoint = None
+    try:
+        runner.learn(num_learning_iterations=int(cfg.iterations), init_at_random_ep_len=True)
+        checkpoint = out / f"model_{runner.current_learning_iteration}.pt"
+    except KeyboardInterrupt:
+        interrupted = True
+        checkpoint = out / f"model_{runner.current_learning_iteration}.pt"
+        runner.save(str(checkpoint))
+        print_fn(f"interrupted: saved {checkpoint}")
+        if runner.logger.writer is not None:
+            with contextlib.suppress(Exception):
+                runner.logger.writer.close()
+    exported = _export(runner, out) if cfg.export else {}
+    if exported:
+        print_fn(f"exported {', '.join(str(p) for p in exported.values())}")
+    return TrainResult(out, checkpoint, history, exported, interrupted, time.time() - t_start)
+
+
+def _obs_names():
+    from .env import OBS_NAMES
+
+    return OBS_NAMES
