@@ -23,6 +23,7 @@ domain randomisation (:mod:`corl_warp.train.randomization`). All per-step work i
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import asdict, dataclass
 
@@ -398,6 +399,8 @@ class AUVPoseEnv(VecEnv):
         self._coeffs = self.reward.warp_coeffs()
         self._post_kernel = post_step_kernel(self.reward.kind)
         self._counter = 0
+        # On CUDA, launch on torch's current stream so Warp and torch work stay ordered.
+        self._stream = wp.stream_from_torch(torch.cuda.current_stream(wdev.alias)) if wdev.is_cuda else None
         self.reset()
 
     # -- setup ---------------------------------------------------------------------------
@@ -431,6 +434,9 @@ class AUVPoseEnv(VecEnv):
         return [c.spawn_radius, c.spawn_yaw_range, c.spawn_tilt_range, c.goal_yaw_range,
                 c.dr_volume_frac, c.dr_cob_radius, self._has_dr, self._vol0, self._cob0]
 
+    def _ordered(self):
+        return wp.ScopedStream(self._stream) if self._stream is not None else contextlib.nullcontext()
+
     def _next_seed(self) -> int:
         self._counter += 1
         return step_seed(self.config.seed, self.config.seed_stream, self._counter)
@@ -461,15 +467,16 @@ class AUVPoseEnv(VecEnv):
                 mask[w.reshape(-1)] = 1
             else:
                 mask[w.astype(np.int64).reshape(-1)] = 1
-        self._mask.assign(mask)
-        self.sim.read_states(self._state)
         seed = self._next_seed()
-        wp.launch(reset_kernel, dim=self.num_envs, device=self.device,
-                  inputs=[self._mask, seed, *self._task_args()],
-                  outputs=[self._state, self._goal_pos, self._goal_quat, self._volume, self._cob, self._ep_len,
-                           self._hold, self._effort])
-        self.sim.write_states(self._state, self._mask)
-        self._observe()
+        with self._ordered():
+            self._mask.assign(mask)
+            self.sim.read_states(self._state)
+            wp.launch(reset_kernel, dim=self.num_envs, device=self.device,
+                      inputs=[self._mask, seed, *self._task_args()],
+                      outputs=[self._state, self._goal_pos, self._goal_quat, self._volume, self._cob, self._ep_len,
+                               self._hold, self._effort])
+            self.sim.write_states(self._state, self._mask)
+            self._observe()
         return self.get_observations()
 
     def _observe(self) -> None:
@@ -481,22 +488,22 @@ class AUVPoseEnv(VecEnv):
         a = actions.to(device=self.device, dtype=torch.float32).contiguous()
         if tuple(a.shape) != (n, t):
             raise InputError(f"actions must have shape ({n}, {t}), got {tuple(a.shape)}")
-        sim = self.sim
-        wp.launch(clip_actions_kernel, dim=(n, t), device=self.device, inputs=[wp.from_torch(a)],
-                  outputs=[sim.commands])
-        sim.step()
-        sim.read_states(self._state)
+        sim, c = self.sim, self.config
         seed = self._next_seed()
-        c = self.config
-        wp.launch(self._post_kernel, dim=n, device=self.device,
-                  inputs=[seed, self._coeffs, c.dt, self.max_episode_length, c.fail_radius, c.success_pos,
-                          math.radians(c.success_ori_deg), *self._task_args(), sim.commands, sim.bad_step],
-                  outputs=[self._state, self._goal_pos, self._goal_quat, self._volume, self._cob, self._ep_len,
-                           self._hold, self._effort, self._rew, self._done, self._time_out, self._fail_code,
-                           self._err_pos, self._err_ori, self._mask, self._term_pos, self._term_ori,
-                           self._term_effort, self._term_hold])
-        sim.write_states(self._state, self._mask)
-        self._observe()
+        with self._ordered():
+            wp.launch(clip_actions_kernel, dim=(n, t), device=self.device, inputs=[wp.from_torch(a)],
+                      outputs=[sim.commands])
+            sim.step()
+            sim.read_states(self._state)
+            wp.launch(self._post_kernel, dim=n, device=self.device,
+                      inputs=[seed, self._coeffs, c.dt, self.max_episode_length, c.fail_radius, c.success_pos,
+                              math.radians(c.success_ori_deg), *self._task_args(), sim.commands, sim.bad_step],
+                      outputs=[self._state, self._goal_pos, self._goal_quat, self._volume, self._cob, self._ep_len,
+                               self._hold, self._effort, self._rew, self._done, self._time_out, self._fail_code,
+                               self._err_pos, self._err_ori, self._mask, self._term_pos, self._term_ori,
+                               self._term_effort, self._term_hold])
+            sim.write_states(self._state, self._mask)
+            self._observe()
         extras = {"time_outs": self._time_out_t.clone(), "log": self._log()}
         return self.get_observations(), self._rew_t.clone(), self._done_t.clone(), extras
 

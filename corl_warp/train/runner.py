@@ -265,13 +265,17 @@ def train(cfg: TrainConfig, model=None, print_fn=print) -> TrainResult:
     from .env import AUVPoseEnv, PoseEnvConfig
 
     t_start = time.time()
-    device = resolve_device(cfg.device)
+    # multi-GPU (torchrun): one process per GPU, device cuda:LOCAL_RANK, own env seeds per rank
+    rank, local_rank = int(os.getenv("RANK", "0")), int(os.getenv("LOCAL_RANK", "0"))
+    distributed = int(os.getenv("WORLD_SIZE", "1")) > 1
+    device = resolve_device(cfg.device if cfg.device or not distributed else f"cuda:{local_rank}")
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed % (2 ** 32))
     model = model if model is not None else resolve_model(cfg.drag, cfg.model)
     n = int(cfg.num_envs or default_num_envs(device))
     env_cfg = PoseEnvConfig(num_envs=n, reward=cfg.reward, dr_volume_frac=cfg.dr_volume_frac,
-                            dr_cob_radius=cfg.dr_cob_radius, payload_mass=cfg.payload_mass, seed=cfg.seed)
+                            dr_cob_radius=cfg.dr_cob_radius, payload_mass=cfg.payload_mass,
+                            seed=cfg.seed + 100_003 * rank)
     env = AUVPoseEnv(model, env_cfg, device=device)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -310,7 +314,7 @@ def train(cfg: TrainConfig, model=None, print_fn=print) -> TrainResult:
         if runner.logger.writer is not None:
             with contextlib.suppress(Exception):
                 runner.logger.writer.close()
-    exported = _export(runner, out) if cfg.export else {}
+    exported = _export(runner, out) if cfg.export and rank == 0 else {}
     if exported:
         print_fn(f"exported {', '.join(str(p) for p in exported.values())}")
     return TrainResult(out, checkpoint, history, exported, interrupted, time.time() - t_start)

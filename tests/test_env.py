@@ -1,0 +1,343 @@
+"""The pose env against rsl-rl's VecEnv contract, the rewards against numpy, DR statistics, payloads, PPO."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+from scipy import stats
+from scipy.spatial.transform import Rotation
+
+from corl_warp.model import model_from_effects
+from corl_warp.train.env import FAIL_RANGE, FAIL_UNHEALTHY, AUVPoseEnv, PoseEnvConfig
+from corl_warp.train.randomization import MassProperties, payload_mass_properties
+from corl_warp.train.rewards import (REWARDS, orientation_error_numpy, reward_numpy, reward_spec, reward_warp)
+
+REWARD_TOL = 2e-5  # float32 kernel vs float64 reference, rewards of order 1-30
+STATE_TOL = 1e-6
+
+
+@pytest.fixture(scope="module")
+def model():
+    return model_from_effects(["buoyancy", "inertia_box"])
+
+
+def make_env(model, n=32, **kw) -> AUVPoseEnv:
+    return AUVPoseEnv(model, PoseEnvConfig(num_envs=n, **kw), device="cpu")
+
+
+def actions(n, seed=0):
+    return torch.randn(n, 6, generator=torch.Generator().manual_seed(seed)) * 0.7
+
+
+# -- the VecEnv contract -------------------------------------------------------------------
+def test_attributes_and_shapes(model):
+    env = make_env(model)
+    assert env.num_envs == 32 and env.num_actions == 6
+    assert isinstance(env.max_episode_length, int) and env.max_episode_length == 500
+    assert env.device == "cpu" and isinstance(env.cfg, dict) and env.cfg["num_envs"] == 32
+    td = env.get_observations()
+    assert tuple(td.batch_size) == (32,) and list(td.keys()) == ["policy"]
+    assert td["policy"].shape == (32, 17) and td["policy"].dtype == torch.float32
+    obs, rew, done, extras = env.step(actions(32))
+    assert obs["policy"].shape == (32, 17) and obs["policy"].dtype == torch.float32
+    assert rew.shape == (32,) and rew.dtype == torch.float32 and torch.isfinite(rew).all()
+    assert done.shape == (32,) and done.dtype == torch.bool
+    assert extras["time_outs"].shape == (32,) and extras["time_outs"].dtype == torch.bool
+    for key, value in extras["log"].items():
+        assert "/" in key and isinstance(value, torch.Tensor) and value.numel() >= 1
+    assert env.episode_length_buf.dtype == torch.int32 and (env.episode_length_buf == 1).all()
+
+
+def test_observations_are_fresh_tensors(model):
+    env = make_env(model)
+    o1, o2 = env.get_observations()["policy"], env.get_observations()["policy"]
+    assert torch.equal(o1, o2) and o1.data_ptr() != o2.data_ptr()
+    assert o1.data_ptr() != env._obs_t.data_ptr()
+    kept = o1.clone()
+    obs, rew, done, extras = env.step(actions(32))
+    assert torch.equal(o1, kept), "a held observation changed when the env stepped (aliasing)"
+    assert not torch.equal(obs["policy"], kept)
+    before = env.get_observations()["policy"].clone()
+    obs["policy"].zero_()
+    rew.fill_(7.0)
+    extras["time_outs"].fill_(True)
+    assert torch.equal(env.get_observations()["policy"], before)
+    assert not env._time_out_t.all() and not (env._rew_t == 7.0).all()
+
+
+def test_observation_layout_matches_states(model):
+    env = make_env(model, n=16)
+    for _ in range(5):
+        obs, *_ = env.step(actions(16, 1))
+    s = env.states()
+    gp, gq = env.goal_poses()
+    o = obs["policy"].numpy().astype(np.float64)
+    canon = lambda q: q * np.where(q[:, 3:4] < 0, -1.0, 1.0)  # noqa: E731
+    np.testing.assert_allclose(o[:, 0:4], canon(gq), atol=1e-6)
+    np.testing.assert_allclose(o[:, 4:8], canon(s[:, 3:7]), atol=1e-6)
+    np.testing.assert_allclose(o[:, 8:14], s[:, 7:13], atol=1e-6)
+    off = Rotation.from_quat(s[:, 3:7]).inv().apply(gp - s[:, 0:3])
+    np.testing.assert_allclose(o[:, 14:17], off, atol=1e-5)
+
+
+def test_episode_length_setter_and_time_outs(model):
+    env = make_env(model)
+    n, T = env.num_envs, env.max_episode_length
+    new = torch.randint_like(env.episode_length_buf, high=T)  # what rsl-rl does (a new tensor)
+    env.episode_length_buf = new
+    assert np.array_equal(env._ep_len.numpy(), new.numpy()), "the setter must copy into the Warp buffer"
+    lengths = torch.full((n,), 10, dtype=torch.int32)
+    lengths[:5] = T - 1
+    env.episode_length_buf = lengths
+    _, _, done, extras = env.step(torch.zeros(n, 6))
+    to = extras["time_outs"]
+    assert to[:5].all() and not to[5:].any()
+    assert (done & to).equal(to), "time-outs must also be dones"
+    assert not done[5:].any()
+    assert (env.episode_length_buf[:5] == 0).all() and (env.episode_length_buf[5:] == 11).all()
+    # only at the maximum length: nothing else times out within a few steps
+    for _ in range(3):
+        _, _, done, extras = env.step(torch.zeros(n, 6))
+        assert not extras["time_outs"].any() and not done.any()
+
+
+def test_failures_are_not_time_outs_and_resets_are_masked(model):
+    env, twin = make_env(model, seed=3), make_env(model, seed=3)
+    n = env.num_envs
+    a = actions(n, 2)
+    for e in (env, twin):
+        e.step(a)
+    s = env.states()
+    far = s[0].copy()
+    far[0:3] = [env.config.fail_radius + 1.0, 0.0, 0.0]  # goal at the origin
+    nan = s[1].copy()
+    nan[7] = np.nan
+    env.sim.set_states(np.stack([far, nan]), worlds=[0, 1])
+    env.episode_length_buf = torch.full((n,), env.max_episode_length - 1, dtype=torch.int32) * \
+        (torch.arange(n) == 2).int()  # world 2 times out now, the rest are young
+    twin.episode_length_buf = env.episode_length_buf.clone()
+    _, rew, done, extras = env.step(a)
+    _, rew_t, done_t, _ = twin.step(a)
+    to = extras["time_outs"]
+    assert done[0] and done[1] and done[2] and not done[3:].any()
+    assert not to[0] and not to[1] and to[2]
+    assert env._fail_code_t[0] == FAIL_RANGE and env._fail_code_t[1] == FAIL_UNHEALTHY
+    assert torch.isfinite(rew).all() and rew[1] == 0.0
+    assert extras["log"]["Episode/nan_resets"] == 1 and extras["log"]["Episode/out_of_range"] == 1
+    assert int(env.totals["nan_resets"]) == 1
+    s_env, s_twin = env.states(), twin.states()
+    assert np.isfinite(s_env).all()
+    np.testing.assert_allclose(s_env[3:], s_twin[3:], atol=STATE_TOL)  # untouched worlds: as if nothing happened
+    np.testing.assert_allclose(rew[3:].numpy(), rew_t[3:].numpy(), atol=STATE_TOL)
+    # the reset worlds start over: at rest, within the spawn ball, healthy
+    assert (env.episode_length_buf[:3] == 0).all()
+    gp, _ = env.goal_poses()
+    assert np.all(np.linalg.norm(s_env[:3, 0:3] - gp[:3], axis=1) <= env.config.spawn_radius + 1e-5)
+    assert np.all(s_env[:3, 7:13] == 0.0)
+    assert (env.sim.bad_step.numpy() < 0).all()
+
+
+def test_randomness_per_world_and_by_seed(model):
+    a, b, c = make_env(model, seed=5), make_env(model, seed=5), make_env(model, seed=6)
+    sa, sb, sc = a.states(), b.states(), c.states()
+    np.testing.assert_array_equal(sa, sb)
+    np.testing.assert_array_equal(a.goal_poses()[1], b.goal_poses()[1])
+    assert not np.allclose(sa[:, 0:3], sc[:, 0:3])
+    assert len(np.unique(np.round(sa[:, 0:3], 6), axis=0)) == a.num_envs  # every world differs
+    assert len(np.unique(np.round(a.goal_poses()[1], 6), axis=0)) == a.num_envs
+    # the evaluation stream differs from the training stream for the same seed
+    e = make_env(model, seed=5, seed_stream=1)
+    assert not np.allclose(e.states()[:, 0:3], sa[:, 0:3])
+    # a world reset twice gets a new draw (the seed changes every step)
+    a.reset([0])
+    first = a.states()[0].copy()
+    a.reset([0])
+    assert not np.allclose(a.states()[0, 0:3], first[0:3])
+    np.testing.assert_array_equal(a.states()[1:], sa[1:])
+
+
+def test_spawn_and_goal_distribution(model):
+    env = make_env(model, n=2000, dr_volume_frac=0.0, dr_cob_radius=0.0)
+    s = env.states()
+    gp, gq = env.goal_poses()
+    r = np.linalg.norm(s[:, 0:3] - gp, axis=1)
+    assert r.max() <= 5.0 + 1e-5
+    assert stats.kstest((r / 5.0) ** 3, "uniform").pvalue > 1e-3
+    # Z-Y-X: roll and pitch each within +/-15 deg
+    eul = Rotation.from_quat(s[:, 3:7]).as_euler("ZYX")
+    assert np.abs(eul[:, 1:]).max() <= math.radians(15.0) + 1e-5
+    geul = Rotation.from_quat(gq).as_euler("ZYX")
+    assert np.abs(geul[:, 1:]).max() < 1e-5 and np.abs(geul[:, 0]).max() > 3.0
+    assert np.all(s[:, 7:13] == 0.0)
+
+
+# -- rewards -------------------------------------------------------------------------------
+def _random_inputs(n=300, seed=0):
+    rng = np.random.default_rng(seed)
+    return (rng.normal(size=(n, 3)) * 1.5, Rotation.random(n, random_state=seed + 1).as_quat(),
+            Rotation.random(n, random_state=seed + 2).as_quat(), rng.normal(size=(n, 3)), rng.normal(size=(n, 3)),
+            rng.uniform(-1, 1, size=(n, 6)))
+
+
+@pytest.mark.parametrize("name", list(REWARDS))
+def test_reward_kernels_match_numpy(name):
+    args = _random_inputs()
+    np.testing.assert_allclose(reward_warp(name, *args), reward_numpy(name, *args), atol=REWARD_TOL, rtol=1e-5)
+
+
+def test_rewards_by_hand():
+    z3, ident = np.zeros((1, 3)), np.array([[0.0, 0.0, 0.0, 1.0]])
+    z6 = np.zeros((1, 6))
+    yaw90 = Rotation.from_euler("z", 90, degrees=True).as_quat()[None]
+    assert orientation_error_numpy(yaw90, ident)[0] == pytest.approx(math.pi / 2)
+    # at the goal, at rest, no thrust: every Gaussian term is 1
+    for name, total in (("conservative", 0.95), ("balanced", 1.5), ("aggressive", 1.28)):
+        assert reward_warp(name, z3, ident, ident, z3, z3, z6)[0] == pytest.approx(total, abs=1e-6)
+    # balanced, 1 m off, 90 deg off, v = 2 m/s (lambda_v = 0), all six commands at 0.5
+    p, v, a = np.array([[0.0, 1.0, 0.0]]), np.array([[2.0, 0, 0]]), np.full((1, 6), 0.5)
+    want = 0.4 * math.exp(-1) + 0.9 * math.exp(-(math.pi / 2) ** 2) + 0.2 * math.exp(-1.5)
+    assert reward_warp("balanced", p, yaw90, ident, v, z3, a)[0] == pytest.approx(want, abs=1e-6)
+    want_c = 0.2 * math.exp(-1) + 0.5 * math.exp(-(math.pi / 2) ** 2) + 0.05 * math.exp(-4) + 0.2 * math.exp(-1.5)
+    assert reward_warp("conservative", p, yaw90, ident, v, z3, a)[0] == pytest.approx(want_c, abs=1e-6)
+    # survey at the goal, level, at rest: r_p = 1 * (1 + 2) + 1 + 1, r_stable = 2
+    assert reward_warp("survey", z3, ident, ident, z3, z3, z6)[0] == pytest.approx(5 * 5 + 2, abs=1e-5)
+    # 2 m short of the goal along +x (p = x - x_g = (-2, 0, 0)), yaw 0.75 rad off the bearing: gate = e^-1
+    p = np.array([[-2.0, 0.0, 0.0]])
+    q = Rotation.from_euler("z", 0.75).as_quat()[None]
+    w, a = np.array([[0.0, 0.0, 0.5]]), np.full((1, 6), 0.5)
+    r_p = math.exp(-1) * (math.exp(-1) + 2.0) + math.exp(-(2 / 0.35) ** 2) + math.exp(-(2 / 0.12) ** 2)
+    want = 5.0 * r_p + 1.0 * 2.0 - 0.10 * 4.0 - 0.10 * 0.25 - 0.08 * 1.5
+    got = reward_warp("survey", p, q, ident, v, w, a)[0]
+    assert got == pytest.approx(want, abs=1e-5)
+    assert reward_numpy("survey", p, q, ident, v, w, a)[0] == pytest.approx(want, abs=1e-9)
+    # within the gate distance the heading does not matter
+    p = np.array([[-0.5, 0.0, 0.0]])
+    q180 = Rotation.from_euler("z", 180, degrees=True).as_quat()[None]
+    assert reward_warp("survey", p, q180, ident, z3, z3, z6)[0] == pytest.approx(
+        reward_warp("survey", p, ident, ident, z3, z3, z6)[0], abs=1e-5)
+    with pytest.raises(ValueError):
+        reward_spec("nope")
+
+
+@pytest.mark.parametrize("name", ["balanced", "survey"])
+def test_env_reward_matches_reference(model, name):
+    env = make_env(model, n=24, reward=name)
+    a = actions(24, 4) * 2.0
+    for _ in range(3):
+        _, rew, done, _ = env.step(a)
+    assert not done.any()
+    s = env.states()
+    gp, gq = env.goal_poses()
+    want = reward_numpy(name, s[:, 0:3] - gp, s[:, 3:7], gq, s[:, 7:10], s[:, 10:13], a.clamp(-1, 1).numpy())
+    np.testing.assert_allclose(rew.numpy(), want, atol=REWARD_TOL * 10, rtol=1e-5)
+
+
+# -- domain randomisation and payload -------------------------------------------------------
+def test_buoyancy_randomisation_statistics(model):
+    n, frac, radius = 4000, 0.01, 0.01
+    env = make_env(model, n=n, dr_volume_frac=frac, dr_cob_radius=radius)
+    v0, cob0 = model.vehicle.volume, model.vehicle.cob_from_com
+    vol, cob = env.buoyancy_values()
+    assert np.all(np.abs(vol / v0 - 1.0) <= frac * (1 + 1e-5))
+    assert stats.kstest((vol / v0 - 1.0) / frac, "uniform", args=(-1, 2)).pvalue > 1e-3
+    d = cob.astype(np.float64) - cob0
+    r = np.linalg.norm(d, axis=1)
+    assert r.max() <= radius * (1 + 1e-4)
+    assert stats.kstest((r / radius) ** 3, "uniform").pvalue > 1e-3  # radial CDF r^3: uniform in the ball
+    sigma = radius / math.sqrt(5.0)  # std of one coordinate of a uniform ball point
+    assert np.all(np.abs(d.mean(axis=0)) < 4 * sigma / math.sqrt(n))
+    # resampled at every reset; only for the reset worlds
+    env.reset(np.arange(n) < n // 2)
+    vol2, cob2 = env.buoyancy_values()
+    assert np.all(vol2[: n // 2] != vol[: n // 2]) and np.array_equal(vol2[n // 2:], vol[n // 2:])
+    # the caller's model is untouched (the env widened a private copy)
+    assert model.effect("buoyancy").values["volume"].shape == (1,)
+    off = make_env(model, n=8, dr_volume_frac=0.0, dr_cob_radius=0.0)
+    vol, cob = off.buoyancy_values()
+    np.testing.assert_allclose(vol, v0, rtol=1e-7)
+    np.testing.assert_allclose(cob, np.tile(cob0, (8, 1)), atol=1e-8)
+
+
+def test_payload_parallel_axis(vehicle):
+    base = MassProperties(vehicle.mass, np.zeros(3), vehicle.inertia, vehicle.volume, vehicle.cob_from_com)
+    mp, r = 0.907, np.array([-0.35, 0.02, -0.05])
+    out = payload_mass_properties(base, mp, r)
+    m = vehicle.mass + mp
+    c = mp * r / m
+    assert out.mass == pytest.approx(m)
+    np.testing.assert_allclose(out.com, c, atol=1e-12)
+    # independent route: both parts' inertia about the body origin, then Steiner back to the new COM
+    about_origin = vehicle.inertia + mp * (r @ r * np.eye(3) - np.outer(r, r))
+    want = about_origin - m * (c @ c * np.eye(3) - np.outer(c, c))
+    np.testing.assert_allclose(out.inertia, want, atol=1e-12)
+    np.testing.assert_allclose(out.cob_from_com, vehicle.cob_from_com - c, atol=1e-12)  # COB fixed, COM moved
+    assert out.volume == vehicle.volume
+    # a payload with its own displaced volume moves the COB towards it
+    vp = 0.0005
+    out2 = payload_mass_properties(base, mp, r, volume=vp)
+    cob_abs = (vehicle.volume * vehicle.cob_from_com + vp * r) / (vehicle.volume + vp)
+    np.testing.assert_allclose(out2.cob_from_com, cob_abs - c, atol=1e-12)
+    assert out2.volume == pytest.approx(vehicle.volume + vp)
+
+
+def test_payload_in_env(model):
+    env = make_env(model, n=4, payload_mass=0.907, dr_volume_frac=0.0, dr_cob_radius=0.0, spawn_tilt_range=0.0)
+    mp = env.mass_properties
+    np.testing.assert_allclose(env.sim.model.body_mass.numpy(), 25.90 + 0.907, rtol=1e-6)
+    np.testing.assert_allclose(env.sim.model.body_com.numpy(), np.tile(mp.com, (4, 1)), atol=1e-7)
+    np.testing.assert_allclose(env.sim.model.body_inertia.numpy(), np.tile(mp.inertia, (4, 1, 1)), rtol=1e-6)
+    assert mp.com[0] == pytest.approx(-0.35 * 0.907 / 26.807)
+    vol, cob = env.buoyancy_values()
+    np.testing.assert_allclose(cob, np.tile(mp.cob_from_com, (4, 1)), atol=1e-7)
+    # the heavy stern sinks: nose-up (negative) pitch with the thrusters off
+    for _ in range(50):
+        env.step(torch.zeros(4, 6))
+    pitch = Rotation.from_quat(env.states()[:, 3:7]).as_euler("ZYX")[:, 1]
+    assert np.all(pitch < -0.01)
+
+
+# -- PPO, checkpoints, export, evaluation ----------------------------------------------------
+def test_short_ppo_run_learns_and_exports(model, tmp_path):
+    from corl_warp.train.evaluate import EvalConfig, evaluate
+    from corl_warp.train.runner import TrainConfig, train
+
+    lines = []
+    cfg = TrainConfig(num_envs=256, iterations=20, out=str(tmp_path / "run"), seed=0, device="cpu",
+                      obs_normalization=True, save_interval=10)
+    res = train(cfg, model=model, print_fn=lambda *a, **k: lines.append(" ".join(map(str, a))))
+    r = np.array([h["step_reward"] for h in res.history])
+    assert len(r) == 20 and np.isfinite(r).all()
+    # iteration 0 starts from rest; iterations 2-4 are the random policy's level
+    assert r[-3:].mean() > r[2:5].mean() + 0.03, r
+    assert sum(line.startswith("it ") for line in lines) == 20
+    assert res.checkpoint.is_file() and (tmp_path / "run" / "model_10.pt").is_file()
+    assert res.exported["jit"].is_file()
+    assert any(p.name.startswith("events.out.tfevents") for p in (tmp_path / "run").iterdir())
+    # resume continues the iteration count
+    cfg2 = TrainConfig(num_envs=64, iterations=1, out=str(tmp_path / "resumed"), resume=str(res.checkpoint),
+                       device="cpu", obs_normalization=True, export=False)
+    res2 = train(cfg2, model=model, print_fn=lambda *a, **k: None)
+    assert res2.history[0]["it"] == 20 and res2.checkpoint.name == "model_20.pt"
+    # the exported policy on held-out episodes
+    report = evaluate(EvalConfig(policy=str(res.exported["jit"]), episodes=16, out=str(tmp_path / "eval.json"),
+                                 device="cpu"), model=model)
+    saved = json.loads((tmp_path / "eval.json").read_text())
+    assert saved["episodes"] == 16 and 0.0 <= saved["success_rate"] <= 1.0
+    for key in ("final_pos_err_m", "final_ori_err_deg", "control_effort_s"):
+        assert set(saved[key]) >= {"mean", "median"}
+    assert report["control_effort_s"]["mean"] > 0
+
+
+def test_cli_commands_registered():
+    from corl_warp.cli import build_parser
+
+    parser = build_parser()
+    a = parser.parse_args(["train", "--drag", "linear", "--reward", "survey", "--envs", "8", "--iterations", "2",
+                           "--out", "x"])
+    assert a.command == "train" and a.drag == "linear" and a.envs == 8
+    b = parser.parse_args(["evaluate", "--policy", "p.pt", "--model", "m.toml", "--episodes", "3"])
+    assert b.command == "evaluate" and b.episodes == 3
