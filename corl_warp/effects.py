@@ -41,7 +41,8 @@ class Param:
     doc: str
     lo: float = -math.inf
     hi: float = math.inf
-    kind: str = "float"  # "float" or "path"
+    kind: str = "float"  # "float", "path" or "choice"
+    choices: tuple[str, ...] = ()
 
     @property
     def size(self) -> int:
@@ -109,6 +110,11 @@ class Effect:
             if not isinstance(value, str):
                 raise InputError(f"{self.where}: parameter '{p.name}' must be a file path (string), got {value!r}")
             return value  # type: ignore[return-value]
+        if p.kind == "choice":
+            if value not in p.choices:
+                raise InputError(f"{self.where}: parameter '{p.name}' must be one of {', '.join(p.choices)}, "
+                                 f"got {value!r}")
+            return value  # type: ignore[return-value]
         try:
             arr = np.asarray(value, dtype=np.float64)
         except (TypeError, ValueError):
@@ -150,7 +156,7 @@ class Effect:
             if p.name not in self.values:
                 continue
             v = self.values[p.name]
-            if p.kind == "path":
+            if p.kind in ("path", "choice"):
                 out[p.name] = v
                 continue
             row = v[0]

@@ -78,6 +78,8 @@ class HydroModel:
         for e in self.effects:
             lines += ["", "[[effect]]", f"name = {_toml_value(e.name)}"]
             for k, v in e.to_toml_values().items():
+                if e.param(k).kind == "path" and relative_to is not None:
+                    v = _relpath(Path(v).resolve(), relative_to)
                 lines.append(f"{k} = {_toml_value(v)}")
         return "\n".join(lines) + "\n"
 
@@ -164,6 +166,7 @@ def load_model(path: str | Path) -> HydroModel:
             raise InputError(f"{at(k)}: an [[effect]] needs a 'name'")
         values = {key: v for key, v in raw.items() if key != "name"}
         name = raw["name"]
+        values = _resolve_paths(name, values, path, at(k, None), line, k)
         if any(e.name == name for e in effects):
             raise InputError(f"{at(k, 'name')}: effect '{name}' appears twice")
         try:
@@ -172,6 +175,25 @@ def load_model(path: str | Path) -> HydroModel:
             bad = _bad_key(str(e), values)
             raise InputError(f"{at(k, bad or 'name')}: {e}") from None
     return HydroModel(vehicle, effects, path.resolve(), doc.get("description", ""))
+
+
+def _resolve_paths(name: str, values: dict, model_path: Path, where: str, line, k: int) -> dict:
+    """File parameters (e.g. SDM weights) are found relative to the model file, the cwd or the package."""
+    from .effects import EFFECTS, _load_builtin_effects
+
+    _load_builtin_effects()
+    cls = EFFECTS.get(name)
+    if cls is None:
+        return values
+    out = dict(values)
+    for p in cls.params:
+        if p.kind == "path" and isinstance(out.get(p.name), str):
+            try:
+                out[p.name] = str(resolve_asset(out[p.name], relative_to=model_path.resolve().parent))
+            except InputError as e:
+                n = line(k, p.name)
+                raise InputError(f"{model_path}, line {n}: effect '{name}': parameter '{p.name}': {e}") from None
+    return out
 
 
 def _bad_key(message: str, values: dict) -> str | None:

@@ -36,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     import warp as wp
 
-    wp.config.quiet = True  # no per-module compile chatter on the command line
+    wp.config.log_level = wp.LOG_WARNING  # no per-module compile chatter on the command line
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

@@ -27,13 +27,11 @@ def _device(args):
 
 
 def run_simulate(args) -> int:
-    import warp as wp
 
     from ..io.logs import write_log
     from ..model import load_model
     from ..rollout import read_commands, simulate_commands
 
-    wp.config.quiet = True
     model = load_model(args.model)
     t, cmd = read_commands(args.commands, model.vehicle.num_thrusters)
     log = simulate_commands(model, t, cmd, dt=args.dt, substeps=args.substeps, duration=args.duration,
@@ -47,14 +45,12 @@ def run_simulate(args) -> int:
 
 def run_wrench(args) -> int:
     import numpy as np
-    import warp as wp
 
     from ..io.tables import VELOCITY_COLUMNS, WRENCH_COLUMNS, read_wrench_table
     from ..model import load_model
     from ..rollout import write_table
     from ..simulator import Simulator
 
-    wp.config.quiet = True
     model = load_model(args.model)
     table = read_wrench_table(args.table, require_wrench=False)
     nu = table[list(VELOCITY_COLUMNS)].to_numpy(dtype=np.float32)

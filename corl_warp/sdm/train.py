@@ -255,7 +255,8 @@ def train_sdm(linear_table, angular_table, out: str | os.PathLike,
     for net, d in data.items():
         model.set_normalisation(net, **d.norm)
     model.to(device)
-    opts = {net: torch.optim.Adam(model.net(net).parameters(), lr=d.lr, weight_decay=cfg.weight_decay)
+    opts = {net: torch.optim.Adam(model.net(net).parameters(), lr=d.lr, weight_decay=cfg.weight_decay,
+                                  fused=device.type == "cuda")  # one multi-tensor kernel per step on the GPU
             for net, d in data.items()}
     curves = {net: {"train_loss": [], "val_loss": []} for net in NETS}
     best = {net: {"val": float("inf"), "epoch": -1, "state": None} for net in NETS}

@@ -1,0 +1,37 @@
+"""`corl-warp cfd sample`: wrench tables from a model (the CFD stand-in), resumable."""
+
+from __future__ import annotations
+
+DEFAULT_MODEL = "assets/models/hull_drag.toml"
+
+
+def register(sub) -> None:
+    p = sub.add_parser("cfd", help="wrench tables from a model (stand-in for CFD)")
+    s = p.add_subparsers(dest="cfd_command", metavar="SUBCOMMAND")
+    q = s.add_parser("sample", help="sample body velocities and write the model's hydrodynamic wrench table")
+    q.add_argument("--kind", required=True, choices=("linear", "angular", "coupled"))
+    q.add_argument("--n", type=int, required=True, help="rows")
+    q.add_argument("--out", required=True, help="table to write (.csv or .parquet)")
+    q.add_argument("--model", default=DEFAULT_MODEL, help=f"model file (default {DEFAULT_MODEL}: hull_drag)")
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--max-lin", type=float, default=1.0, help="|u|,|v|,|w| bound [m/s] (default 1.0)")
+    q.add_argument("--max-ang", type=float, default=1.5, help="|p|,|q|,|r| bound [rad/s] (default 1.5)")
+    q.add_argument("--chunk", type=int, default=8192, help="rows per simulator batch")
+    q.set_defaults(func=run_sample)
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+
+def run_sample(args) -> int:
+    from ..cfd.sample import sample_wrench_table
+    from ..model import load_model
+    from ..vehicle import resolve_asset
+
+    model = load_model(resolve_asset(args.model))
+    try:
+        sample_wrench_table(model, args.kind, args.n, args.out, seed=args.seed, max_lin=args.max_lin,
+                            max_ang=args.max_ang, chunk=args.chunk, device=args.device)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: rerun the same command to resume ({args.out}.partial.npz holds the rows done)")
+        return 130
+    print(f"wrote {args.out}: {args.n} {args.kind} rows from {args.model}")
+    return 0
