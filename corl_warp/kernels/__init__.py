@@ -3,4 +3,4 @@
 Importing this package registers the built-in effects of the vocabulary.
 """
 
-from . import drag, dynamics, hull_drag, hydrostatics, inertia_box, thrusters  # noqa: F401
+from . import drag, dynamics, hull_drag, hydrostatics, inertia_box, sdm, thrusters  # noqa: F401
