@@ -78,7 +78,8 @@ def markdown(res: DragErrors) -> str:
             for load in ("force N", "moment N m"):
                 a = t[(t.model == n) & (t.load == load)].rmse_all.iloc[0]
                 b = t[(t.model == base) & (t.load == load)].rmse_all.iloc[0]
-                lines.append(f"- {n} / {base}, {load.split()[0]}: {a / b:.2f}")
+                ratio = f"{a / b:.2f}" if b > 0 else "n/a (zero reference error)"
+                lines.append(f"- {n} / {base}, {load.split()[0]}: {ratio}")
     for n, c in res.out_of_range.items():
         if c and (c.get("linear") or c.get("angular")):
             lines.append(f"- {n}: {c['linear']} rows outside the SDM's linear training range, "
