@@ -1,0 +1,53 @@
+"""``corl-warp fit``: estimate effect coefficients of a model from trajectory logs.
+
+    corl-warp fit LOG... --model M.toml --free EFFECT[.param] ... --out FITTED.toml
+
+Linear effects (linear_drag, quadratic_drag, coupled_drag, net_buoyancy, added_mass) by weak-form
+least squares; current, cob_offset, thruster_lag, thruster_asymmetry by multiple-shooting
+nonlinear least squares through the simulator. Prints estimates with standard errors and 95%
+intervals, flags collinear parameters, writes the model (atomically) and FITTED.fit.json beside it.
+"""
+
+from __future__ import annotations
+
+__all__ = ["register"]
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("fit", help="fit effect coefficients of a model to trajectory logs",
+                              description="Estimate the named effects' coefficients (an effect the model lacks is "
+                                          "added); write the fitted model and a sidecar JSON of uncertainties.")
+    p.add_argument("logs", nargs="+", metavar="LOG", help="trajectory logs, CSV or Parquet (spec/data-formats.md)")
+    p.add_argument("--model", required=True, metavar="M.toml", help="starting model file")
+    p.add_argument("--free", action="append", required=True, metavar="EFFECT[.param]",
+                   help="effect (default parameter) or effect.param to estimate; repeat, or give several "
+                        "separated by commas (e.g. linear_drag,quadratic_drag current linear_drag.d_pos)")
+    p.add_argument("--out", required=True, metavar="FITTED.toml", help="fitted model file (and FITTED.fit.json)")
+    p.add_argument("--window", type=float, default=1.0, help="weak-form window [s] (default 1.0, hop half of it)")
+    p.add_argument("--horizon", default="2.0", help="multiple-shooting window of the nonlinear fit [s] or 'trial' "
+                                                    "(default 2.0)")
+    p.add_argument("--dt", type=float, default=None, help="simulator step [s] (default: the log step when uniform)")
+    p.add_argument("--substeps", type=int, default=None, help="physics substeps per step (default: substep <= 0.01 s)")
+    p.add_argument("--cond-limit", type=float, default=1e3,
+                   help="condition number above which parameters are flagged collinear (default 1e3)")
+    p.add_argument("--max-nfev", type=int, default=60, help="nonlinear fit: most function evaluations (default 60)")
+    p.add_argument("--max-gap", type=float, default=1.0, help="largest time step inside a trial [s] (default 1.0)")
+    p.add_argument("--strict", action="store_true", help="exit with status 3 when a parameter is not identifiable")
+    p.set_defaults(func=_fit)
+
+
+def _fit(args) -> int:
+    from ..sysid.fit import fit_model, parse_free, save_fit
+    from ..sysid.replay import parse_horizon
+
+    free = parse_free(args.free)
+    result = fit_model(args.model, args.logs, free, window=args.window, horizon=parse_horizon(args.horizon),
+                       dt=args.dt, substeps=args.substeps, cond_limit=args.cond_limit, device=args.device,
+                       max_gap=args.max_gap, max_nfev=args.max_nfev)
+    print(result.table())
+    if args.strict and any(not p.identifiable for p in result.params):
+        print("corl-warp fit: not writing: some parameters are not identifiable (--strict)")
+        return 3
+    model_path, side = save_fit(result, args.out)
+    print(f"wrote {model_path} and {side}")
+    return 0
