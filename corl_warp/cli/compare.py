@@ -1,0 +1,45 @@
+"""``corl-warp compare``: replay logs through several models and compare their errors per axis.
+
+    corl-warp compare LOG... --model A.toml [--model B.toml ...] --horizon S --out DIR
+
+prints per-axis velocity RMSE and residual-wrench RMS for each model and writes
+``DIR/compare.json``, ``DIR/traces.png`` and ``DIR/errors.png`` (atomically, after all of
+them are computed).
+"""
+
+from __future__ import annotations
+
+__all__ = ["register"]
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("compare", help="compare models on trajectory logs (velocity and residual-wrench error)",
+                              description="Replay trajectory logs through each model with multiple-shooting windows "
+                                          "of one horizon; report per-axis velocity RMSE and residual-wrench RMS.")
+    p.add_argument("logs", nargs="+", metavar="LOG", help="trajectory logs, CSV or Parquet (spec/data-formats.md)")
+    p.add_argument("--model", action="append", required=True, metavar="M.toml",
+                   help="model file; repeat to compare several")
+    p.add_argument("--horizon", default="1.0",
+                   help="prediction window [s] from each measured start; 'step' (one row) or 'trial' (default 1.0)")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder for compare.json, traces.png, errors.png")
+    p.add_argument("--dt", type=float, default=None,
+                   help="simulator step [s] (default: the log step when uniform, else 0.01 with ZOH resampling)")
+    p.add_argument("--substeps", type=int, default=None, help="physics substeps per step (default: substep <= 0.01 s)")
+    p.add_argument("--sg-window", type=int, default=15, help="Savitzky-Golay window [samples, odd] (default 15)")
+    p.add_argument("--sg-order", type=int, default=3, help="Savitzky-Golay order (default 3)")
+    p.add_argument("--plot-trials", type=int, default=2, help="trials drawn in traces.png (default 2)")
+    p.add_argument("--max-gap", type=float, default=1.0, help="largest time step inside a trial [s] (default 1.0)")
+    p.set_defaults(func=_compare)
+
+
+def _compare(args) -> int:
+    from ..sysid.compare import compare_models, write_comparison
+    from ..sysid.replay import parse_horizon
+
+    comp = compare_models(args.logs, args.model, parse_horizon(args.horizon), dt=args.dt, substeps=args.substeps,
+                          sg_window=args.sg_window, sg_order=args.sg_order, device=args.device,
+                          max_gap=args.max_gap)
+    print(comp.table())
+    for path in write_comparison(comp, args.out, max_trials=max(1, args.plot_trials)):
+        print(f"wrote {path}")
+    return 0
