@@ -341,3 +341,16 @@ def test_cli_commands_registered():
     assert a.command == "train" and a.drag == "linear" and a.envs == 8
     b = parser.parse_args(["evaluate", "--policy", "p.pt", "--model", "m.toml", "--episodes", "3"])
     assert b.command == "evaluate" and b.episodes == 3
+
+
+def test_reward_overrides():
+    spec = reward_spec("balanced", "p_scale=3, lambda_p=0.5")
+    assert spec.coeffs["p_scale"] == 3.0 and spec.coeffs["lambda_p"] == 0.5 and spec.coeffs["lambda_q"] == 0.9
+    p = np.array([[0.0, 3.0, 0.0]])
+    z3, ident, z6 = np.zeros((1, 3)), np.array([[0.0, 0.0, 0.0, 1.0]]), np.zeros((1, 6))
+    want = 0.5 * math.exp(-1) + 0.9 + 0.2
+    assert reward_warp(spec, p, ident, ident, z3, z3, z6)[0] == pytest.approx(want, abs=1e-6)
+    assert reward_numpy(spec, p, ident, ident, z3, z3, z6)[0] == pytest.approx(want, abs=1e-12)
+    for bad in ("p_scale", "nope=1", "p_scale=0"):
+        with pytest.raises(ValueError):
+            reward_spec("balanced", bad)

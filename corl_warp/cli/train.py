@@ -17,6 +17,10 @@ def register(subparsers) -> None:
                         "sdm = assets/models/sdm.toml (default: box)")
     p.add_argument("--model", default=None, help="model file (TOML); overrides --drag")
     p.add_argument("--reward", choices=("balanced", "conservative", "aggressive", "survey"), default="balanced")
+    p.add_argument("--reward-coeffs", default="", metavar="K=V,...",
+                   help="override reward coefficients, e.g. 'p_scale=3' (default: the paper's values)")
+    p.add_argument("--obs-normalization", action="store_true",
+                   help="empirical observation normalisation in actor and critic (default off, as isaac-auv-env)")
     p.add_argument("--envs", type=int, default=None, help="parallel worlds (default: 10000 on CUDA, 1024 on the CPU)")
     p.add_argument("--iterations", type=int, default=300, help="PPO iterations (default: 300)")
     p.add_argument("--steps-per-env", type=int, default=24, help="rollout steps per iteration (default: 24)")
@@ -42,7 +46,8 @@ def run(args) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     wp.config.quiet = True
-    cfg = TrainConfig(drag=args.drag, model=args.model, reward=args.reward, num_envs=args.envs,
+    cfg = TrainConfig(drag=args.drag, model=args.model, reward=args.reward, reward_overrides=args.reward_coeffs,
+                      obs_normalization=args.obs_normalization, num_envs=args.envs,
                       iterations=args.iterations, out=args.out, resume=args.resume, seed=args.seed,
                       device=args.device, num_steps_per_env=args.steps_per_env, save_interval=args.save_interval,
                       dr_volume_frac=args.dr_volume, dr_cob_radius=args.dr_cob, payload_mass=args.payload,

@@ -60,6 +60,7 @@ class PoseEnvConfig:
     substeps: int = 2  # physics substeps per control step
     episode_length_s: float = 10.0  # [s]
     reward: str = "balanced"  # conservative | balanced | aggressive | survey
+    reward_overrides: str = ""  # coefficient overrides "key=value,...", e.g. "p_scale=3.0" (default: the paper's)
     spawn_radius: float = 5.0  # [m] start position uniform in this ball about the goal
     spawn_yaw_range: float = math.pi  # [rad] start yaw uniform in +/- this
     spawn_tilt_range: float = math.radians(15.0)  # [rad] start roll and pitch uniform in +/- this
@@ -89,7 +90,7 @@ class PoseEnvConfig:
                 raise InputError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.dr_volume_frac >= 1.0:
             raise InputError(f"dr_volume_frac must be < 1, got {self.dr_volume_frac}")
-        reward_spec(self.reward)
+        reward_spec(self.reward, self.reward_overrides)
 
 
 # -- seeds ---------------------------------------------------------------------------------
@@ -347,7 +348,7 @@ class AUVPoseEnv(VecEnv):
         wp.init()
         self.config = cfg
         self.cfg = asdict(cfg)  # rsl-rl's Logger and W&B read this
-        self.reward = reward_spec(cfg.reward)
+        self.reward = reward_spec(cfg.reward, cfg.reward_overrides)
         wdev = wp.get_device(device)
         self.device = str(wdev)  # "cpu" | "cuda:0": the same string for Warp and torch
         n = self.num_envs = int(cfg.num_envs)

@@ -20,8 +20,8 @@ import warp as wp
 
 from ..errors import InputError
 
-__all__ = ["MassProperties", "payload_mass_properties", "sample_ball", "sample_attitude", "per_world_buoyancy", "buoyancy_arrays",
-           "private_model"]
+__all__ = ["MassProperties", "payload_mass_properties", "sample_ball", "sample_attitude", "per_world_buoyancy",
+           "buoyancy_arrays", "private_model"]
 
 
 @dataclass(frozen=True)

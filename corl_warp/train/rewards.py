@@ -12,7 +12,8 @@ Every reward is a ``@wp.func`` with one signature::
 
 Tank study (paper "Rewards"): r = sum_m lambda_m exp(-||m||^2), m in {p, q, v, a}, with
 
-- ||p||: position error [m];
+- ||p||: position error [m], divided by ``p_scale`` (default 1 m: the paper's term exactly; a
+  larger scale widens the Gaussian, an optional shaping for spawns several metres away);
 - ||q||: orientation error, the angle of the relative rotation q_goal^-1 q, in [0, pi] [rad];
 - ||v||: the body-frame LINEAR velocity [m/s] (angular velocity is not in this term; the
   survey reward has a separate r_w for it);
@@ -41,15 +42,15 @@ import warp as wp
 
 from ..errors import InputError
 
-__all__ = ["Coeffs", "RewardSpec", "REWARDS", "reward_spec", "reward_func", "reward_numpy", "reward_warp", "orientation_error",
-           "orientation_error_numpy", "quat_canonical", "roll_pitch_yaw_numpy"]
+__all__ = ["Coeffs", "RewardSpec", "REWARDS", "reward_spec", "reward_func", "reward_numpy", "reward_warp",
+           "parse_overrides", "orientation_error", "orientation_error_numpy", "quat_canonical", "roll_pitch_yaw_numpy"]
 
 NUM_COEFFS = 12
 Coeffs = wp.types.vector(length=NUM_COEFFS, dtype=wp.float32)
 
 # name -> (kind, ordered coefficient names); the order is the layout of the Coeffs vector
 _LAYOUT = {
-    "gaussian": ("lambda_p", "lambda_q", "lambda_v", "lambda_a"),
+    "gaussian": ("lambda_p", "lambda_q", "lambda_v", "lambda_a", "p_scale"),
     "survey": ("lambda_p", "lambda_q", "lambda_stable", "lambda_v", "lambda_w", "lambda_a",
                "b1", "b2", "b3", "a_psi", "gate", "stable_angle"),
 }
@@ -62,9 +63,11 @@ _SURVEY = {"lambda_p": 5.0, "lambda_q": 2.0, "lambda_stable": 1.0, "lambda_v": -
 
 # The paper's coefficient sets.
 REWARDS: dict[str, tuple[str, dict[str, float]]] = {
-    "conservative": ("gaussian", {"lambda_p": 0.20, "lambda_q": 0.50, "lambda_v": 0.05, "lambda_a": 0.20}),
-    "balanced": ("gaussian", {"lambda_p": 0.40, "lambda_q": 0.90, "lambda_v": 0.00, "lambda_a": 0.20}),
-    "aggressive": ("gaussian", {"lambda_p": 0.20, "lambda_q": 1.00, "lambda_v": 0.00, "lambda_a": 0.08}),
+    "conservative": ("gaussian", {"lambda_p": 0.20, "lambda_q": 0.50, "lambda_v": 0.05, "lambda_a": 0.20,
+                                  "p_scale": 1.0}),
+    "balanced": ("gaussian", {"lambda_p": 0.40, "lambda_q": 0.90, "lambda_v": 0.00, "lambda_a": 0.20, "p_scale": 1.0}),
+    "aggressive": ("gaussian", {"lambda_p": 0.20, "lambda_q": 1.00, "lambda_v": 0.00, "lambda_a": 0.08,
+                                "p_scale": 1.0}),
     "survey": ("survey", _SURVEY),
 }
 
@@ -86,8 +89,24 @@ class RewardSpec:
         return Coeffs(*self.vector())
 
 
-def reward_spec(name: str, **overrides: float) -> RewardSpec:
-    """The named reward ("conservative", "balanced", "aggressive", "survey") with optional coefficient overrides."""
+def parse_overrides(text: str) -> dict[str, float]:
+    """``"p_scale=3, lambda_p=0.5"`` -> {"p_scale": 3.0, "lambda_p": 0.5}."""
+    out = {}
+    for item in filter(None, (t.strip() for t in (text or "").split(","))):
+        key, sep, value = item.partition("=")
+        try:
+            if not sep:
+                raise ValueError
+            out[key.strip()] = float(value)
+        except ValueError:
+            raise InputError(f"reward coefficient override '{item}' must be KEY=NUMBER") from None
+    return out
+
+
+def reward_spec(name: str, overrides: str | dict | None = None, **kw: float) -> RewardSpec:
+    """The named reward ("conservative", "balanced", "aggressive", "survey") with optional coefficient
+    overrides (a dict, a "key=value,..." string, or keywords)."""
+    overrides = dict(parse_overrides(overrides) if isinstance(overrides, str) else (overrides or {}), **kw)
     if name not in REWARDS:
         raise InputError(f"unknown reward '{name}' (allowed: {', '.join(REWARDS)})")
     kind, coeffs = REWARDS[name]
@@ -96,6 +115,9 @@ def reward_spec(name: str, **overrides: float) -> RewardSpec:
         if k not in coeffs:
             raise InputError(f"reward '{name}' has no coefficient '{k}' (allowed: {', '.join(coeffs)})")
         coeffs[k] = float(v)
+    for k in ("p_scale", "b1", "b2", "b3", "a_psi", "stable_angle"):
+        if k in coeffs and coeffs[k] <= 0:
+            raise InputError(f"reward coefficient '{k}' must be > 0, got {coeffs[k]}")
     return RewardSpec(name, kind, coeffs)
 
 
@@ -119,7 +141,8 @@ def orientation_error(q: wp.quat, q_goal: wp.quat):
 @wp.func
 def gaussian_reward(p: wp.vec3, q: wp.quat, q_goal: wp.quat, v: wp.vec3, w: wp.vec3, a2: float, c: Coeffs):
     e_q = orientation_error(q, q_goal)
-    return (c[0] * wp.exp(-wp.dot(p, p)) + c[1] * wp.exp(-e_q * e_q) + c[2] * wp.exp(-wp.dot(v, v))
+    ps = p / c[4]
+    return (c[0] * wp.exp(-wp.dot(ps, ps)) + c[1] * wp.exp(-e_q * e_q) + c[2] * wp.exp(-wp.dot(v, v))
             + c[3] * wp.exp(-a2))
 
 
@@ -228,7 +251,7 @@ def reward_numpy(spec: RewardSpec | str, p, q, q_goal, v, w, a) -> np.ndarray:
     a2 = (a ** 2).sum(axis=-1)
     if spec.kind == "gaussian":
         e_q = orientation_error_numpy(q, q_goal)
-        return (c["lambda_p"] * np.exp(-(p ** 2).sum(-1)) + c["lambda_q"] * np.exp(-e_q ** 2)
+        return (c["lambda_p"] * np.exp(-((p / c["p_scale"]) ** 2).sum(-1)) + c["lambda_q"] * np.exp(-e_q ** 2)
                 + c["lambda_v"] * np.exp(-(v ** 2).sum(-1)) + c["lambda_a"] * np.exp(-a2))
     d = np.linalg.norm(p, axis=-1)
     roll, pitch, yaw = roll_pitch_yaw_numpy(q)

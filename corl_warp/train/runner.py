@@ -44,6 +44,7 @@ class TrainConfig:
     drag: str = "box"  # box | linear | sdm (ignored when model is given)
     model: str | None = None  # model file (TOML); overrides drag
     reward: str = "balanced"  # conservative | balanced | aggressive | survey
+    reward_overrides: str = ""  # "key=value,..." coefficient overrides (default: the paper's)
     num_envs: int | None = None  # parallel worlds; default 10,000 on CUDA, 1024 on the CPU
     iterations: int = 300  # PPO iterations (each num_envs * num_steps_per_env samples)
     out: str = "runs/train"  # output folder
@@ -273,7 +274,8 @@ def train(cfg: TrainConfig, model=None, print_fn=print) -> TrainResult:
     np.random.seed(cfg.seed % (2 ** 32))
     model = model if model is not None else resolve_model(cfg.drag, cfg.model)
     n = int(cfg.num_envs or default_num_envs(device))
-    env_cfg = PoseEnvConfig(num_envs=n, reward=cfg.reward, dr_volume_frac=cfg.dr_volume_frac,
+    env_cfg = PoseEnvConfig(num_envs=n, reward=cfg.reward, reward_overrides=cfg.reward_overrides,
+                            dr_volume_frac=cfg.dr_volume_frac,
                             dr_cob_radius=cfg.dr_cob_radius, payload_mass=cfg.payload_mass,
                             seed=cfg.seed + 100_003 * rank)
     env = AUVPoseEnv(model, env_cfg, device=device)
