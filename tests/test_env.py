@@ -292,7 +292,7 @@ def test_payload_in_env(model):
     np.testing.assert_allclose(env.sim.model.body_inertia.numpy(), np.tile(mp.inertia, (4, 1, 1)), rtol=1e-6)
     assert mp.com[0] == pytest.approx(-0.35 * 0.907 / 26.807)
     vol, cob = env.buoyancy_values()
-    np.testing.assert_allclose(cob, np.tile(mp.cob_from_com, (4, 1)), atol=1e-7)
+    np.testing.assert_allclose(cob, mp.cob_from_com, atol=1e-7)
     # the heavy stern sinks: nose-up (negative) pitch with the thrusters off
     for _ in range(50):
         env.step(torch.zeros(4, 6))

@@ -37,7 +37,13 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def run(args) -> int:
+    import signal
+
     import torch
     import warp as wp
 
@@ -46,6 +52,8 @@ def run(args) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     wp.config.quiet = True
+    # SIGTERM (a scheduler's stop) saves a checkpoint as Ctrl-C does
+    signal.signal(signal.SIGTERM, _interrupt)
     cfg = TrainConfig(drag=args.drag, model=args.model, reward=args.reward, reward_overrides=args.reward_coeffs,
                       obs_normalization=args.obs_normalization, num_envs=args.envs,
                       iterations=args.iterations, out=args.out, resume=args.resume, seed=args.seed,

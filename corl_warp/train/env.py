@@ -360,10 +360,8 @@ class AUVPoseEnv(VecEnv):
         self.model = private_model(model)
         self.dr = cfg.dr_volume_frac > 0 or cfg.dr_cob_radius > 0
         buoy = self.model.effect("buoyancy")
-        if buoy is not None:
-            per_world_buoyancy(self.model, n)
-        elif self.dr or cfg.payload_volume > 0:
-            per_world_buoyancy(self.model, n)  # raises: names the missing effect
+        if buoy is not None or self.dr or cfg.payload_volume > 0:
+            per_world_buoyancy(self.model, n)  # one row per world; raises if DR needs a missing effect
         self.sim = Simulator(self.model, n, device=wdev, dt=cfg.dt, substeps=cfg.substeps, check_every=0)
 
         with wp.ScopedDevice(wdev):
@@ -400,28 +398,35 @@ class AUVPoseEnv(VecEnv):
         self._coeffs = self.reward.warp_coeffs()
         self._post_kernel = post_step_kernel(self.reward.kind)
         self._counter = 0
-        # On CUDA, launch on torch's current stream so Warp and torch work stay ordered.
-        self._stream = wp.stream_from_torch(torch.cuda.current_stream(wdev.alias)) if wdev.is_cuda else None
+        # Ordering with torch on CUDA: Warp's default stream is a blocking stream, so it is ordered
+        # with torch's legacy default stream (the usual case; graph capture cannot use the null stream).
+        # If torch runs on a stream of its own, launch on that stream instead.
+        self._stream = None
+        if wdev.is_cuda:
+            ts = torch.cuda.current_stream(wdev.alias)
+            if ts.cuda_stream != 0:
+                self._stream = wp.stream_from_torch(ts)
         self.reset()
 
     # -- setup ---------------------------------------------------------------------------
     def _apply_mass_properties(self, buoy) -> None:
         cfg, n, m = self.config, self.num_envs, self.sim.model
+        # nominal buoyancy per world (the model's rows), then the payload; DR draws are about these
         if buoy is not None:
-            vol = buoy.values["volume"].reshape(-1)[0]
-            cob = buoy.values["cob"].reshape(-1, 3)[0]
+            vol = buoy.values["volume"].reshape(-1).astype(np.float64)
+            cob = buoy.values["cob"].reshape(-1, 3).astype(np.float64)
         else:
-            vol, cob = 0.0, np.zeros(3)
+            vol, cob = np.zeros(n), np.zeros((n, 3))
         base = MassProperties(float(m.body_mass.numpy()[0]), m.body_com.numpy()[0].astype(np.float64),
-                              m.body_inertia.numpy()[0].astype(np.float64), float(vol), np.asarray(cob, np.float64))
+                              m.body_inertia.numpy()[0].astype(np.float64), vol, cob)
         props = base
         if cfg.payload_mass > 0 or cfg.payload_volume > 0:
             props = payload_mass_properties(base, cfg.payload_mass, (cfg.payload_x, cfg.payload_y, cfg.payload_z),
                                             cfg.payload_volume)
             self.sim.set_mass_properties(mass=props.mass, com=props.com, inertia=props.inertia)
         self.mass_properties = props
-        self._vol0 = wp.array(np.full(n, props.volume, np.float32), dtype=float)
-        self._cob0 = wp.array(np.tile(props.cob_from_com.astype(np.float32), (n, 1)), dtype=wp.vec3)
+        self._vol0 = wp.array(np.broadcast_to(props.volume, (n,)).astype(np.float32), dtype=float)
+        self._cob0 = wp.array(np.broadcast_to(props.cob_from_com, (n, 3)).astype(np.float32), dtype=wp.vec3)
         if buoy is not None:
             self._volume, self._cob = buoyancy_arrays(buoy)
             self._volume.assign(self._vol0)  # nominal (incl. payload) until the first draw

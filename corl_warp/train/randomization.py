@@ -28,8 +28,8 @@ __all__ = ["MassProperties", "payload_mass_properties", "sample_ball", "sample_a
 class MassProperties:
     """Rigid-body and hydrostatic figures of a vehicle (body frame, relative to the body origin).
 
-    mass [kg]; com [m] (3,); inertia [kg m^2] (3, 3) about the COM; volume [m^3];
-    cob_from_com [m] (3,): the COB relative to the COM."""
+    mass [kg]; com [m] (3,); inertia [kg m^2] (3, 3) about the COM; volume [m^3] (scalar, or (N,)
+    per world); cob_from_com [m] (3,) (or (N, 3)): the COB relative to the COM."""
 
     mass: float
     com: np.ndarray
@@ -56,9 +56,10 @@ def payload_mass_properties(base: MassProperties, mass: float, pos, volume: floa
     c = (base.mass * c0 + mass * r) / m
     inertia = (np.asarray(base.inertia, dtype=np.float64) + _point_inertia(base.mass, c0 - c)
                + _point_inertia(mass, r - c))
-    v = base.volume + volume
-    cob_abs = (base.volume * (c0 + np.asarray(base.cob_from_com, dtype=np.float64)) + volume * r) / v
-    return MassProperties(m, c, inertia, v, cob_abs - c)
+    v0 = np.asarray(base.volume, dtype=np.float64)
+    v = v0 + volume
+    cob_abs = (v0[..., None] * (c0 + np.asarray(base.cob_from_com, dtype=np.float64)) + volume * r) / v[..., None]
+    return MassProperties(m, c, inertia, v if v.ndim else float(v), cob_abs - c)
 
 
 # -- Warp functions ------------------------------------------------------------------------

@@ -203,6 +203,8 @@ def _install_progress(runner, history: list, verbose: bool, print_fn) -> None:
             "step_reward": _mean(pick("Metrics/step_reward")),
             "pos_err": _mean(pick("Metrics/pos_err")),
             "success": _mean(pick("Episode/success")),
+            "final_pos_err": _mean(pick("Episode/final_pos_err")),
+            "final_ori_err_deg": _mean(pick("Episode/final_ori_err_deg")),
             "fail_frac": _mean(pick("Episode/fail_frac")),
             "nan_resets": _mean(pick("Episode/nan_resets")) * len(pick("Episode/nan_resets")),
             "mean_return": statistics.mean(logger.rewbuffer) if len(logger.rewbuffer) else math.nan,
@@ -222,7 +224,8 @@ def _install_progress(runner, history: list, verbose: bool, print_fn) -> None:
         history.append(rec)
         done = rec["it"] + 1 - kw["start_it"]
         eta = (time.time() - t0) / max(done, 1) * (kw["total_it"] - kw["start_it"] - done)
-        ok = "" if math.isnan(rec["success"]) else f" | success {rec['success']:.0%}"
+        ok = "" if math.isnan(rec["success"]) else (f" | end {rec['final_pos_err']:.2f} m "
+                                                    f"{rec['final_ori_err_deg']:.0f} deg, success {rec['success']:.0%}")
         print_fn(f"it {rec['it'] + 1}/{kw['total_it']} | reward/step {rec['step_reward']:.3f} | "
                  f"return {rec['mean_return']:.1f} | pos err {rec['pos_err']:.2f} m{ok} | "
                  f"{it_s:.2f} s/it ({rec['env_steps_per_s'] / 1e3:.0f}k env-steps/s) | lr {rec['learning_rate']:.1e} | "
