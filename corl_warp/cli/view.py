@@ -79,6 +79,16 @@ def run_view(args) -> int:
         raise InputError("--policy needs --pattern tank|field")
     scene = _scene(args)
     pattern = _pattern(args, scene)
+    try:
+        return _dispatch(args, scene, pattern)
+    except KeyboardInterrupt:  # stopped before the viewer loop began; the viewer was closed on the way out
+        print("viewer stopped")
+        return 0
+
+
+def _dispatch(args, scene, pattern) -> int:
+    from ..errors import InputError
+
     common = dict(host=args.host, port=args.port, duration=args.duration)
     if args.log:
         from ..viewer.replay import replay_logs
