@@ -15,8 +15,9 @@ onto phi (shared/notes/diagnosis.md, method step 1):
 
 so no acceleration is differenced, and the added mass (in M and C_A) enters through
 -int phi' nu dt. Thrust is integrated with zero-order hold over each row interval
-(Gauss-Legendre on the interval; the lag in closed form), state-dependent terms with the
-trapezoid rule over the rows. The wrench of the non-free effects (and the weight) is
+(Gauss-Legendre on the interval; the lag in closed form), state-dependent terms and velocities
+as linear interpolants of the rows, integrated exactly against phi and phi' (so sparse or
+irregular rows do not under-resolve the test function). The wrench of the non-free effects (and the weight) is
 evaluated at the measured states through the Simulator. The stacked equations of all
 windows and axes are solved by weighted least squares, each axis weighted by the inverse
 of its residual standard deviation (two passes).
@@ -53,7 +54,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from ..errors import InputError
-from .replay import (AXES, WRENCH_AXES, Trial, WindowRunner, clone_model, default_grid, lag_thrust_states,
+from .replay import (AXES, Trial, WindowRunner, clone_model, default_grid, lag_thrust_states,
                      load_trials, make_windows, model_wrench_at, rotation_matrices, thrust_curve)
 
 __all__ = [
@@ -301,12 +302,24 @@ def _phi(t: np.ndarray, ta: float, tb: float) -> tuple[np.ndarray, np.ndarray]:
     return phi, dphi
 
 
-def _trapz_weights(t: np.ndarray) -> np.ndarray:
+def _product_weights(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Quadrature weights (n,) of int phi f dt and int phi' f dt over the window t[0]..t[-1] for f
+    sampled at ``t`` and interpolated linearly between samples: exact products of the test function
+    with the hat functions (Gauss-Legendre, 5 nodes per interval), so sparse or irregular rows do not
+    under-resolve phi."""
+    x, wg = _GL
     h = np.diff(t)
-    w = np.zeros_like(t)
-    w[:-1] += 0.5 * h
-    w[1:] += 0.5 * h
-    return w
+    s = 0.5 * (x[None] + 1)  # (1, 5) position in each interval
+    tn = t[:-1, None] + h[:, None] * s
+    phi, dphi = _phi(tn, t[0], t[-1])
+    out = []
+    for f in (phi, dphi):
+        g = f * wg * 0.5 * h[:, None]
+        w = np.zeros(len(t))
+        w[:-1] += (g * (1 - s)).sum(1)
+        w[1:] += (g * s).sum(1)
+        out.append(w)
+    return out[0], out[1]
 
 
 def _weak_windows(tr: Trial, window: float) -> list[tuple[int, int]]:
@@ -444,8 +457,7 @@ def weak_form_system(model, trials: Sequence[Trial], entries, window: float = 1.
         T0 = lag_thrust_states(tr.t, tr.cmd, vehicle, tau_lag, k_rev) if tau_lag > 0 else None
         for w, (a, b) in enumerate(_weak_windows(tr, window)):
             t = tr.t[a:b + 1]
-            phi, dphi = _phi(t, t[0], t[-1])
-            wq = _trapz_weights(t)
+            pw, dpw = _product_weights(t)
             g = slice(sl.start + a, sl.start + b + 1)
             # thrust, zero-order hold per interval, Gauss-Legendre nodes
             h = np.diff(t)
@@ -460,10 +472,9 @@ def weak_form_system(model, trials: Sequence[Trial], entries, window: float = 1.
                 Tt = tg + (T0[a:b][:, None, :] - tg) * dec  # (m, 5, T)
                 thr = np.einsum("mk,mkj->j", pn * wg * 0.5 * h[:, None], Tt)
             int_thrust = A_dir @ thr
-            pw = phi * wq
             int_state = pw @ tau_state[g]
             int_c = pw @ (crb[g] + ca_known[g])
-            int_dphi_nu = (dphi * wq) @ nu[g]
+            int_dphi_nu = dpw @ nu[g]
             rhs = int_thrust + int_state + M_known @ int_dphi_nu - int_c
             force_rows.append(int_thrust + int_state - int_c)  # the known forcing, inertia excluded
             inertia_rows.append(M_known @ int_dphi_nu)
@@ -473,7 +484,7 @@ def weak_form_system(model, trials: Sequence[Trial], entries, window: float = 1.
                 for k, (eff, par, idx, *_r) in enumerate(entries):
                     if eff == "added_mass":
                         m = idx[0]
-                        A[m, k] += -(dphi * wq) @ nu[g][:, m]
+                        A[m, k] += -dpw @ nu[g][:, m]
                         A[:, k] += pw @ am_reg[g][:, m, :]
             A_rows.append(A)
             b_rows.append(rhs)
