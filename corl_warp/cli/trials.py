@@ -17,7 +17,8 @@ __all__ = ["register"]
 def _common(p) -> None:
     p.add_argument("--model", required=True, metavar="M.toml", help="model file (the truth the trials follow)")
     p.add_argument("--noise", default="realistic",
-                   help="sensor noise: realistic (5 mm, 5 mm/s, 3 mrad/s, 2 mrad), none, or a scale (default realistic)")
+                   help="sensor noise: realistic (5 mm, 5 mm/s, 3 mrad/s, 2 mrad), none, or a scale "
+                        "(default realistic)")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the logs and trials.json")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--dt", type=float, default=0.02, help="control and log step [s] (default 0.02)")

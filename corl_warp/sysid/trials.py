@@ -179,20 +179,32 @@ def _frames(specs: list[_TrialSpec], times: np.ndarray, states: np.ndarray, comm
 
 def coastdown_trials(model, axes=AXES, n_per_direction: int = 10, *, trans_speeds=TRANS_SPEEDS,
                      rot_speeds=ROT_SPEEDS, drive_time: float = 6.0, coast_time: float = 8.0,
-                     noise="realistic", seed: int = 0, dt: float = 0.02, substeps: int = 2,
+                     feedback: float = 2.0, noise="realistic", seed: int = 0, dt: float = 0.02, substeps: int = 2,
                      device=None) -> dict[str, pd.DataFrame]:
     """Coast-down trials along ``axes`` (names of :data:`AXES`), ``n_per_direction`` per sign.
 
     Start speeds are spread evenly over ``trans_speeds`` [m/s] (u, v, w) or ``rot_speeds``
-    [rad/s] (p, q, r). Each trial: ``drive_time`` [s] of constant commands from rest, then
-    ``coast_time`` [s] with every command 0. Returns ``{"coastdown_<axis>_pos": log, ...}``,
-    one log (several trials, ``trial`` ids like ``u+3``) per axis and direction.
+    [rad/s] (p, q, r). Each trial: ``drive_time`` [s] of driving from rest, then
+    ``coast_time`` [s] with every command 0. The drive wrench is the model's steady
+    hydrodynamic load at the target velocity, minus the hydrostatic load and weight at the
+    current attitude (so a restoring moment does not stop a roll or pitch trial), plus a
+    rate feedback ``feedback`` [1/s] times the rigid-body mass times the velocity error
+    (``feedback=0``: constant commands, the level steady load). Returns
+    ``{"coastdown_<axis>_pos": log, ...}``, one log (several trials, ``trial`` ids like
+    ``u+3``) per axis and direction.
+
+    With a restoring moment (the reference COB is 1 cm above the COM) roll and pitch do not
+    coast like ``I w' = -k w`` (the paper's model): they swing back. Use a model with the COB
+    at the COM for a clean linear coast-down.
     """
+    from ..simulator import Simulator, identity_states
+    from .replay import mass_matrix, rotation_matrices
+
     axes = _axes(axes)
     if n_per_direction < 1:
         raise InputError(f"n_per_direction must be >= 1, got {n_per_direction}")
-    if drive_time <= 0 or coast_time <= 0 or dt <= 0:
-        raise InputError("drive_time, coast_time and dt must be positive")
+    if drive_time <= 0 or coast_time <= 0 or dt <= 0 or feedback < 0:
+        raise InputError("drive_time, coast_time and dt must be positive, feedback >= 0")
     specs, targets = [], []
     for i in axes:
         lo, hi = trans_speeds if i < 3 else rot_speeds
@@ -206,13 +218,29 @@ def coastdown_trials(model, axes=AXES, n_per_direction: int = 10, *, trans_speed
                 nu[i] = sign * s
                 targets.append(nu)
     targets = np.array(targets)
-    wrench = _steady_wrench(model, targets, device)
-    # a pure drive along the trial's axis: other components only where the model's own load needs them
-    cmd, _ = commands_for_wrench(model.vehicle, wrench)
+    vehicle = model.vehicle
+    N, T = len(targets), vehicle.num_thrusters
     n_drive, n_coast = int(round(drive_time / dt)), int(round(coast_time / dt))
-    commands = np.zeros((n_drive + n_coast, len(specs), model.vehicle.num_thrusters))
-    commands[:n_drive] = cmd[None]
-    states = _run(model, commands, dt, substeps, device)
+    sim = Simulator(model, num_worlds=N, device=device, dt=dt, substeps=substeps)
+    sim.set_states(identity_states(N, targets))
+    hydro = sim.wrench(roles=("hydrodynamic",), added_mass=True).astype(np.float64)  # level: body = world
+    gain = feedback * np.diag(mass_matrix(vehicle))
+    sim.set_states(identity_states(N))
+    states = np.empty((n_drive + n_coast + 1, N, 13))
+    commands = np.zeros((n_drive + n_coast, N, T))
+    states[0] = sim.states()
+    for k in range(n_drive + n_coast):
+        if k < n_drive:
+            R = rotation_matrices(states[k][:, 3:7])
+            static = sim.wrench(roles=("hydrostatic",)).astype(np.float64)
+            load = np.concatenate([np.einsum("nji,nj->ni", R, static[:, :3]),
+                                   np.einsum("nji,nj->ni", R, static[:, 3:])], axis=1)
+            load[:, :3] -= vehicle.mass * sim.gravity * R[:, 2, :]
+            wrench = -hydro - load + gain * (targets - states[k][:, 7:13])
+            commands[k], _ = commands_for_wrench(vehicle, wrench)
+        sim.set_commands(commands[k])
+        sim.step()
+        states[k + 1] = sim.states()
     times = dt * np.arange(n_drive + n_coast + 1)
     return _frames(specs, times, states, commands, np.random.default_rng(seed), noise_scale(noise))
 
