@@ -24,7 +24,8 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="folder for compare.json, traces.png, errors.png")
     p.add_argument("--dt", type=float, default=None,
                    help="simulator step [s] (default: the log step when uniform, else 0.01 with ZOH resampling)")
-    p.add_argument("--substeps", type=int, default=None, help="physics substeps per step (default: substep <= 0.01 s)")
+    p.add_argument("--substeps", type=int, default=None,
+                   help="physics substeps per step (default: 2, more to keep the substep <= 0.01 s)")
     p.add_argument("--sg-window", type=int, default=15, help="Savitzky-Golay window [samples, odd] (default 15)")
     p.add_argument("--sg-order", type=int, default=3, help="Savitzky-Golay order (default 3)")
     p.add_argument("--plot-trials", type=int, default=2, help="trials drawn in traces.png (default 2)")

@@ -27,7 +27,8 @@ def register(subparsers) -> None:
     p.add_argument("--horizon", default="2.0", help="multiple-shooting window of the nonlinear fit [s] or 'trial' "
                                                     "(default 2.0)")
     p.add_argument("--dt", type=float, default=None, help="simulator step [s] (default: the log step when uniform)")
-    p.add_argument("--substeps", type=int, default=None, help="physics substeps per step (default: substep <= 0.01 s)")
+    p.add_argument("--substeps", type=int, default=None,
+                   help="physics substeps per step (default: 2, more to keep the substep <= 0.01 s)")
     p.add_argument("--cond-limit", type=float, default=1e3,
                    help="condition number above which parameters are flagged collinear (default 1e3)")
     p.add_argument("--max-nfev", type=int, default=60, help="nonlinear fit: most function evaluations (default 60)")

@@ -197,7 +197,8 @@ def write_comparison(comp: Comparison, out_dir: str | os.PathLike, max_trials: i
 
     out_dir = Path(out_dir)
     text = json.dumps(comp.to_json(), indent=2) + "\n"
-    images = {"traces.png": _png_bytes(_traces_figure(comp, max_trials)), "errors.png": _png_bytes(_errors_figure(comp))}
+    images = {"traces.png": _png_bytes(_traces_figure(comp, max_trials)),
+              "errors.png": _png_bytes(_errors_figure(comp))}
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     for name, data in images.items():

@@ -16,8 +16,8 @@ at one common step; the grid then coincides with the log rows and nothing is int
 Otherwise (irregular or mixed rates) ``dt`` defaults to :data:`IRREGULAR_DT`; commands are
 resampled onto the grid by zero-order hold (the command of the last row at or before each
 grid time, as the log format says: held until the next row), and predicted velocities are
-interpolated linearly back to the log times. ``substeps`` defaults to the smallest number
-keeping the physics substep at or below 0.01 s (2 at dt = 0.02 s, the Simulator's default).
+interpolated linearly back to the log times. ``substeps`` defaults to the Simulator's 2, or
+more where needed to keep the physics substep at or below 0.01 s.
 With a ``thruster_lag`` the thrust state at a window's start is the lag filter run exactly
 (in closed form, zero-order hold) over the trial's commands from zero at its first row.
 
@@ -192,17 +192,17 @@ def make_windows(trials: Sequence[Trial], horizon: float | None) -> np.ndarray:
 def default_grid(trials: Sequence[Trial], dt: float | None = None, substeps: int | None = None
                  ) -> tuple[float, int]:
     """(dt, substeps): the common log step when all trials are uniform at one step, else
-    :data:`IRREGULAR_DT`; substeps keep the physics step <= 0.01 s (see the module docstring)."""
+    :data:`IRREGULAR_DT`; substeps: at least 2, and the physics step <= 0.01 s (see the module docstring)."""
     if dt is None:
         steps = [tr.uniform_step() for tr in trials]
         if steps and all(s is not None for s in steps) and max(steps) - min(steps) <= 1e-6 * min(steps):
-            dt = float(np.median(steps))
+            dt = round(float(np.median(steps)), 9)
         else:
             dt = IRREGULAR_DT
     if not (dt > 0):
         raise InputError(f"dt must be > 0, got {dt}")
     if substeps is None:
-        substeps = max(1, int(math.ceil(dt / MAX_SUBSTEP - 1e-9)))
+        substeps = max(2, int(math.ceil(dt / MAX_SUBSTEP - 1e-9)))
     return float(dt), int(substeps)
 
 
@@ -417,6 +417,7 @@ class WindowRunner:
             if self.num_worlds > len(arr):
                 arr = np.concatenate([arr, np.repeat(arr[:1], self.num_worlds - len(arr), axis=0)])
             e.set(par, arr)
+        self.sim._graph = None  # rebound effect arrays: a captured CUDA graph would still read the old ones
         self._sets = [dict(s) for s in sets]
 
     def sim_effect(self, name: str):
@@ -540,7 +541,8 @@ def replay(model, logs: Iterable, horizon: float | None = None, *, dt: float | N
         model = load_model(model)
     name = model.path.stem if model.path is not None else "model"
     if trials is None:
-        trials = load_trials(logs, model.vehicle.num_thrusters, max_gap, vehicle_name=f"vehicle {model.vehicle.path.name}")
+        trials = load_trials(logs, model.vehicle.num_thrusters, max_gap,
+                             vehicle_name=f"vehicle {model.vehicle.path.name}")
     horizon = parse_horizon(horizon) if isinstance(horizon, str) else horizon
     dt, substeps = default_grid(trials, dt, substeps)
     savgol_derivative(np.arange(3.0), np.zeros((3, 1)), sg_window, sg_order)  # validate the filter early
