@@ -359,6 +359,7 @@ class WindowRunner:
 
     def __init__(self, model, trials: Sequence[Trial], windows: np.ndarray, dt: float, substeps: int,
                  n_sets: int = 1, device=None, min_worlds: int = 0):
+        from ..rollout import zoh_commands
         from ..simulator import Simulator
 
         self.model = clone_model(model)
@@ -382,8 +383,6 @@ class WindowRunner:
             tr = trials[i]
             self.x0[w] = tr.states[s]
             grid = tr.t[s] + self.dt * np.arange(K)
-            from ..rollout import zoh_commands
-
             self.commands[:, w] = zoh_commands(tr.t, tr.cmd, grid)
             tau = (tr.t[s + 1:e + 1] - tr.t[s]) / self.dt
             j0 = np.minimum(np.floor(tau + 1e-6).astype(np.int64), self.steps[w] - 1)
