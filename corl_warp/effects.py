@@ -140,6 +140,7 @@ class Effect:
         self.values[name] = self._validate(self.param(name), value)
         if getattr(self, "sim", None) is not None:
             self.bind(self.sim)
+            self.sim._graph = None  # a captured graph holds the old arrays
 
     def world_values(self, name: str, num_worlds: int) -> np.ndarray:
         """(W, *shape) float32 array for the kernel; W is 1 (broadcast) or ``num_worlds``."""

@@ -156,6 +156,9 @@ def observations(goal_pos: np.ndarray, goal_quat: np.ndarray, states: np.ndarray
     q = states[:, 3:7]
     off = _rotate_inv(q, np.atleast_2d(goal_pos) - states[:, 0:3])
     gq = np.broadcast_to(goal_quat, q.shape)
+    # the same sign convention as the training env (corl_warp.train.env): qw >= 0
+    gq = np.where(gq[:, 3:4] < 0, -gq, gq)
+    q = np.where(q[:, 3:4] < 0, -q, q)
     return np.concatenate([gq, q, states[:, 7:10], states[:, 10:13], off], axis=1).astype(np.float32)
 
 

@@ -254,9 +254,6 @@ def test_scene_assets_geometry_and_determinism():
     assert np.all((np.array(b.shape_flags) & int(newton.ShapeFlags.COLLIDE_SHAPES)) == 0)
 
 
-@pytest.mark.xfail(raises=TypeError, strict=False,
-                   reason="scenes/worlds.py calls ModelBuilder.add_builder(..., world=-1); Newton 1.8's "
-                          "add_builder has no 'world' argument (the default context is already -1)")
 def test_simulator_accepts_scene_builder():
     import warp as wp
 

@@ -31,7 +31,7 @@ def build_worlds(vehicle: Vehicle, num_worlds: int, device=None, scene_builder=N
     # Collisions between copies or with a scene are opt-in; by default bodies fly freely.
     builder = newton.ModelBuilder(up_axis=newton.Axis.Z, gravity=(0.0, 0.0, 0.0))
     if scene_builder is not None:
-        builder.add_builder(scene_builder, world=-1)
+        builder.add_builder(scene_builder)  # static shapes of the shared world (-1)
     builder.replicate(vb, num_worlds)
     model = builder.finalize(device=device)
     if model.body_count != num_worlds:

@@ -1,0 +1,55 @@
+"""Shared benchmark plumbing: timing with device synchronisation, environment record, JSON output."""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def environment(device: str) -> dict:
+    import numpy
+    import torch
+    import warp as wp
+
+    wp.init()
+    d = wp.get_device(device)
+    info = {"device": device, "device_name": d.name, "platform": platform.platform(), "python": platform.python_version(),
+            "warp": wp.config.version, "torch": torch.__version__, "numpy": numpy.__version__}
+    try:
+        import newton
+
+        info["newton"] = newton.__version__
+    except Exception:  # pragma: no cover
+        pass
+    if d.is_cuda:
+        info["cuda_arch"] = d.arch
+    return info
+
+
+def timed(fn, device: str, repeat: int, warmup: int = 2) -> float:
+    """Median seconds per call of ``fn`` over ``repeat`` calls, synchronising the device."""
+    import warp as wp
+
+    for _ in range(warmup):
+        fn()
+    wp.synchronize_device(device)
+    samples = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        wp.synchronize_device(device)
+        samples.append(time.perf_counter() - t)
+    samples.sort()
+    return samples[len(samples) // 2]
+
+
+def save(name: str, payload: dict) -> Path:
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    path = RESULTS / f"{name}-{payload['env']['device'].replace(':', '')}-{stamp}.json"
+    path.write_text(json.dumps(payload, indent=2))
+    return path

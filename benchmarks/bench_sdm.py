@@ -1,0 +1,107 @@
+"""The SDM forward pass (two 3-1024-1024-6 MLPs, summed): fused Warp tile kernel vs torch.
+
+Achieved FLOP/s and the fraction of the GPU's dense peak for the precision used.
+
+    python benchmarks/bench_sdm.py --device cuda:0 --worlds 10000 100000
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import environment, save, timed  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+# dense peak [FLOP/s] of the SXM parts (NVIDIA datasheets); H200 has the H100's compute
+PEAK = {"H100": {"fp32": 67e12, "tf32": 495e12, "bf16": 989e12}, "H200": {"fp32": 67e12, "tf32": 495e12, "bf16": 989e12}}
+
+
+def flops_per_world(folded) -> float:
+    f = 0.0
+    for net in (folded.lin, folded.ang):
+        f += sum(2.0 * w.shape[0] * w.shape[1] for w in net.weights_t)
+    return f
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--worlds", type=int, nargs="+", default=[1024, 4096])
+    ap.add_argument("--weights", default=str(ROOT / "assets/data/reference_sdm.pt"))
+    ap.add_argument("--repeat", type=int, default=10)
+    args = ap.parse_args()
+
+    import torch
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING
+    from corl_warp import Simulator, model_from_effects
+    from corl_warp.simulator import identity_states
+
+    dev = wp.get_device(args.device)
+    tdev = wp.device_to_torch(dev)
+    peak = next((v for k, v in PEAK.items() if k in dev.name), None)
+    rows = []
+    for n in args.worlds:
+        rng = np.random.default_rng(0)
+        nu = np.concatenate([rng.uniform(-1, 1, (n, 3)), rng.uniform(-1.5, 1.5, (n, 3))], 1).astype(np.float32)
+        paths = [("warp_fused", "mlp", "fp32"), ("warp_fused", "mlp", "tf32"), ("warp_baked", "baked", "fp32")]
+        if dev.is_cpu:
+            paths = [("warp_fused", "mlp", "fp32"), ("warp_baked", "baked", "fp32")] if n <= 4096 else \
+                [("warp_baked", "baked", "fp32")]
+        folded = None
+        for name, mode, prec in paths:
+            m = model_from_effects([("sdm", {"weights": args.weights, "mode": mode, "precision": prec})])
+            sim = Simulator(m, num_worlds=n, device=args.device, check_every=0)
+            sim.set_states(identity_states(n, nu))
+            eff = m.effect("sdm")
+            folded = eff.folded
+            t = timed(lambda: eff.apply(sim, sim.state_0), args.device, args.repeat)
+            rows.append({"path": name, "precision": prec, "worlds": n, "ms": 1e3 * t})
+        # torch: the same two nets, batched (cuBLAS on CUDA, MKL/OpenBLAS on the CPU)
+        x = torch.from_numpy(nu).to(tdev)
+        for prec in (["fp32", "tf32", "bf16"] if dev.is_cuda else ["fp32"]):
+            dtype = torch.bfloat16 if prec == "bf16" else torch.float32
+            nets = [[(torch.from_numpy(w).to(tdev, dtype), torch.from_numpy(b).to(tdev, dtype))
+                     for w, b in zip(net.weights_t, net.biases)] for net in (folded.lin, folded.ang)]
+            xs = x.to(dtype)
+
+            def fwd():
+                with torch.inference_mode():
+                    out = None
+                    for k, layers in enumerate(nets):
+                        h = xs[:, 3 * k:3 * k + 3]
+                        for j, (w, b) in enumerate(layers):
+                            h = torch.addmm(b, h, w)
+                            if j < len(layers) - 1:
+                                h = torch.relu(h)
+                        out = h if out is None else out + h
+                    return out
+
+            torch.backends.cuda.matmul.allow_tf32 = prec == "tf32"
+            t = timed(fwd, args.device, args.repeat)
+            torch.backends.cuda.matmul.allow_tf32 = False
+            rows.append({"path": "torch", "precision": prec, "worlds": n, "ms": 1e3 * t})
+        fl = flops_per_world(folded) * n
+        for r in rows:
+            if r["worlds"] == n:
+                r["tflops"] = fl / (r["ms"] * 1e-3) / 1e12 if r["path"] != "warp_baked" else None
+                if peak and r["tflops"]:
+                    r["fraction_of_peak"] = r["tflops"] * 1e12 / peak[r["precision"]]
+                r["ns_per_world"] = r["ms"] * 1e6 / n
+    print(f"{'path':11s} {'prec':5s} {'worlds':>8s} {'ms':>9s} {'ns/world':>9s} {'TFLOP/s':>8s} {'of peak':>8s}")
+    for r in rows:
+        tf = f"{r['tflops']:8.2f}" if r.get("tflops") else "       -"
+        fr = f"{100 * r['fraction_of_peak']:7.1f}%" if r.get("fraction_of_peak") else "       -"
+        print(f"{r['path']:11s} {r['precision']:5s} {r['worlds']:8d} {r['ms']:9.3f} {r['ns_per_world']:9.1f} {tf} {fr}")
+    path = save("bench_sdm", {"env": environment(args.device), "settings": vars(args), "results": rows})
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
