@@ -15,19 +15,24 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import environment, save, timed  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-DRAG = {
-    "box": ["buoyancy", "inertia_box"],
-    "linear": ["buoyancy", ("linear_drag", {"d": [12.0, 18.0, 20.0, 1.5, 2.5, 2.0]})],
-    "sdm_mlp": ["buoyancy", ("sdm", {"weights": str(ROOT / "assets/data/reference_sdm.pt"), "mode": "mlp"})],
-    "sdm_baked": ["buoyancy", ("sdm", {"weights": str(ROOT / "assets/data/reference_sdm.pt"), "mode": "baked"})],
-}
+DRAG_NAMES = ("box", "linear", "sdm_mlp", "sdm_baked")
+
+
+def drag_effects(name: str, weights: str):
+    return {
+        "box": ["buoyancy", "inertia_box"],
+        "linear": ["buoyancy", ("linear_drag", {"d": [12.0, 18.0, 20.0, 1.5, 2.5, 2.0]})],
+        "sdm_mlp": ["buoyancy", ("sdm", {"weights": weights, "mode": "mlp"})],
+        "sdm_baked": ["buoyancy", ("sdm", {"weights": weights, "mode": "baked"})],
+    }[name]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--worlds", type=int, nargs="+", default=[256, 1024, 4096])
-    ap.add_argument("--drag", nargs="+", default=list(DRAG))
+    ap.add_argument("--drag", nargs="+", default=list(DRAG_NAMES), choices=DRAG_NAMES)
+    ap.add_argument("--weights", default=str(ROOT / "assets/data/reference_sdm.pt"), help="SDM weights file")
     ap.add_argument("--steps", type=int, default=20, help="control steps per timed call")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--substeps", type=int, default=2)
@@ -47,7 +52,7 @@ def main() -> None:
             if drag == "sdm_mlp" and not wp.get_device(args.device).is_cuda and n > 4096:
                 continue  # Warp's scalar CPU GEMM: only small sizes on the CPU
             try:
-                sim = Simulator(model_from_effects(DRAG[drag]), num_worlds=n, device=args.device,
+                sim = Simulator(model_from_effects(drag_effects(drag, args.weights)), num_worlds=n, device=args.device,
                                 substeps=args.substeps, check_every=0)
             except Exception as e:  # out of memory and the like: report and go on
                 print(f"{drag:10s} {n:>9d}  failed: {e}")
