@@ -269,3 +269,18 @@ def test_cli_train(tmp_path, capsys):
     rc = main(["sdm", "train", "--linear", str(tmp_path / "missing.csv"), "--angular", str(tmp_path / "A.csv"),
                "--out", str(out), "--no-progress"])
     assert rc == 1  # InputError reported, no traceback
+
+
+def test_outputs_zero_by_symmetry_are_not_blown_up_to_unit_variance():
+    """A pure rotation of a centrally symmetric hull has zero net force: only round-off, which the
+    output normalisation must not scale up to unit variance (it would dominate the loss)."""
+    from corl_warp.sdm.train import OUTPUT_STD_FLOOR, _output_std
+
+    rng = np.random.default_rng(0)
+    y = np.zeros((1000, 6))
+    y[:, :3] = rng.normal(scale=1e-6, size=(1000, 3))  # round-off forces [N]
+    y[:, 3:] = rng.normal(scale=[0.5, 1.0, 2.0], size=(1000, 3))  # moments [N m]
+    s = _output_std(y)
+    np.testing.assert_allclose(s[3:], y[:, 3:].std(axis=0))  # real outputs keep their scale
+    assert np.all(s[:3] >= OUTPUT_STD_FLOOR * 2.0 * 0.9)
+    assert np.all((y[:, :3] / s[:3]).var(axis=0) < 1e-3)  # round-off no longer weighs in the loss

@@ -34,6 +34,7 @@ from .model import INPUTS, NETS, OUTPUTS, SurrogateDragModel
 
 __all__ = ["SDMTrainConfig", "SDMTrainResult", "train_sdm", "select_rows", "checkpoint_path"]
 
+OUTPUT_STD_FLOOR = 1e-3  # [-] relative to the largest output scale, see _output_std
 STD_FLOOR = 1e-8  # a column whose std is below this is not scaled (std set to 1): constant outputs
 _CKPT_VERSION = 1
 # Fields that do not change the result: a checkpoint made with other values is still valid.
@@ -131,6 +132,14 @@ def _std(x: np.ndarray) -> np.ndarray:
     return np.where(s > STD_FLOOR, s, 1.0)
 
 
+def _output_std(y: np.ndarray) -> np.ndarray:
+    """Output scales [N, N m], floored at OUTPUT_STD_FLOOR of the largest: an output that is zero
+    by symmetry (e.g. the net force of a pure rotation of a centrally symmetric hull) holds only
+    round-off, which must not be blown up to unit variance and dominate the loss."""
+    s = _std(y)
+    return np.maximum(s, OUTPUT_STD_FLOOR * s.max())
+
+
 class _NetData:
     """One net's rows, split, normalisation and optimiser."""
 
@@ -147,7 +156,7 @@ class _NetData:
         self.split = _split(len(self.x), cfg, net, where)
         tr = self.split["train"]
         self.norm = {"in_mean": self.x[tr].mean(axis=0), "in_std": _std(self.x[tr]),
-                     "out_mean": self.y[tr].mean(axis=0), "out_std": _std(self.y[tr])}
+                     "out_mean": self.y[tr].mean(axis=0), "out_std": _output_std(self.y[tr])}
         self.range = {"min": self.x[tr].min(axis=0).tolist(), "max": self.x[tr].max(axis=0).tolist()}
         self.info = {**info, "rows": int(len(self.x)), "rows_in_table": int(len(df)),
                      **{f"rows_{k}": int(len(v)) for k, v in self.split.items()}}
