@@ -1,0 +1,289 @@
+"""Held-out scoring of candidate effects and their selection (shared/notes/diagnosis.md, steps 2-4).
+
+The weak-form residual y (Nw windows x 6 axes) is divided per axis by its noise level
+sigma (so every equation has unit noise variance). Groups of columns are fitted by least
+squares; their score is the reduction of the *held-out* residual energy under blocked
+cross-validation within trials: each trial's windows are cut into ``folds`` contiguous blocks;
+block k of every trial is the test set of fold k, and the windows next to it (which overlap it
+by half a window) are left out of its training set. Leave-one-trial-out is not used: with
+single-axis trials it extrapolates the nuisance refit badly (diagnosis.md, failure mode 3).
+
+Selection: the present model's own parameters (:data:`.candidates.NUISANCE`) are always
+refitted, unpenalised. Forward selection then adds, one at a time, the candidate that removes
+the largest share of the remaining held-out energy, if that share exceeds the candidate's
+null threshold (:mod:`.null`), is at least :data:`ADD_MIN_REMAINING` of the remaining and
+:data:`ADD_MIN_INITIAL` of the initial energy. A candidate within :data:`TIE` of the best with
+fewer parameters is preferred (parsimony: e.g. ``added_mass`` over ``coupled_drag``, whose
+products contain the steady Munk term). Backward pruning then drops a selected effect whose
+unique share has fallen below :data:`DROP_MIN_INITIAL` of the initial energy (a proxy kept by
+greedy selection, failure mode 2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from .candidates import Group, fit_nonlinear
+from .weak import Windows
+
+__all__ = ["FOLDS", "ADD_MIN_REMAINING", "ADD_MIN_INITIAL", "DROP_MIN_INITIAL", "TIE", "make_folds", "Scorer",
+           "Selection", "select_effects", "round_one_scores"]
+
+FOLDS = 5  # contiguous cross-validation blocks per trial
+ADD_MIN_REMAINING = 0.05  # a selected effect removes at least this share of the remaining held-out energy
+ADD_MIN_INITIAL = 0.01  # ... and at least this share of the initial (nuisance-refit) energy
+DROP_MIN_INITIAL = 0.01  # unique share below which a selected effect is pruned
+TIE = 0.02  # scores within this of the best: prefer the group with fewer parameters
+MAX_EFFECTS = 4
+
+
+def make_folds(win: Windows, folds: int = FOLDS) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(train, test) boolean window masks of blocked cross-validation within trials."""
+    n = len(win)
+    fold = np.zeros(n, dtype=np.int64)
+    for i in np.unique(win.trial):
+        idx = np.flatnonzero(win.trial == i)
+        m = len(idx)
+        fold[idx] = np.minimum((win.k[idx] * folds) // max(m, 1), folds - 1)
+    out = []
+    for f in range(folds):
+        test = fold == f
+        if not test.any():
+            continue
+        near = np.zeros(n, dtype=bool)
+        same = np.r_[win.trial[1:] == win.trial[:-1], False]
+        near[:-1] |= test[1:] & same[:-1]
+        near[1:] |= test[:-1] & same[:-1]
+        train = ~test & ~near
+        if train.sum() == 0:
+            continue
+        out.append((train, test))
+    return out
+
+
+class Scorer:
+    """Weighted least squares and blocked cross-validation on the residual ``y`` (Nw, 6)."""
+
+    def __init__(self, y: np.ndarray, sigma: np.ndarray, win: Windows | None, folds: int = FOLDS,
+                 fold_masks: list[tuple[np.ndarray, np.ndarray]] | None = None):
+        self.y = np.asarray(y, dtype=np.float64)
+        self.sigma = np.asarray(sigma, dtype=np.float64)
+        self.w = 1.0 / self.sigma
+        self.win = win
+        self.folds = fold_masks if fold_masks is not None else make_folds(win, folds)
+        self.blocks = np.zeros(len(self.y), dtype=np.int64)
+        trial = win.trial if win is not None else np.zeros(len(self.y), dtype=np.int64)
+        for f, (_, test) in enumerate(self.folds):
+            self.blocks[test] = trial[test] * 1000 + f
+        self.num_equations = self.y.size
+        self._gram: dict = {}
+
+    def with_target(self, y: np.ndarray) -> "Scorer":
+        """The same design and folds for another residual (the Gram matrices are shared)."""
+        other = Scorer.__new__(Scorer)
+        other.__dict__.update(self.__dict__)
+        other.y = np.asarray(y, dtype=np.float64)
+        return other
+
+    def _design(self, groups: Sequence[Group]) -> tuple[np.ndarray, np.ndarray]:
+        target = self.y.copy()
+        cols = []
+        for g in groups:
+            if g.offset is not None:
+                target = target - g.offset
+            cols.append(g.X)
+        X = np.concatenate(cols, axis=2) if cols else np.zeros(self.y.shape + (0,))
+        return target * self.w, X * self.w[None, :, None]
+
+    def heldout(self, groups: Sequence[Group]) -> np.ndarray:
+        """(Nw, 6) weighted held-out residuals: each window predicted by the fit on its fold's training set."""
+        z, X = self._design(groups)
+        out = np.full_like(z, np.nan)
+        if X.shape[2] == 0:
+            return z
+        P = X.shape[2]
+        key = tuple(id(g.X) for g in groups)
+        cached = self._gram.get(key)
+        if cached is None or cached[0] != X.shape:
+            cached = (X.shape, [None] * len(self.folds))
+        for f, (train, test) in enumerate(self.folds):
+            A = X[train].reshape(-1, P)
+            if cached[1][f] is None:
+                cached[1][f] = _pinv_factor(A.T @ A)
+            beta = _apply(cached[1][f], A.T @ z[train].reshape(-1))
+            out[test] = z[test] - X[test] @ beta
+        if not any(g.nonlinear for g in groups):
+            self._gram[key] = cached
+        return out
+
+    def energy(self, groups: Sequence[Group]) -> float:
+        """Held-out weighted residual energy (sum of squares over every window and axis)."""
+        r = self.heldout(groups)
+        return float(np.nansum(r ** 2))
+
+    def fit(self, groups: Sequence[Group]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Full-data fit: (coefficients (P,), cluster-robust covariance (P, P), weighted residual (Nw, 6))."""
+        from ..sysid.fit import _robust_cov
+
+        z, X = self._design(groups)
+        P = X.shape[2]
+        if P == 0:
+            return np.zeros(0), np.zeros((0, 0)), z
+        A = X.reshape(-1, P)
+        beta = _solve(A.T @ A, A.T @ z.reshape(-1))
+        r = z.reshape(-1) - A @ beta
+        cov, _ = _robust_cov(A, r, np.repeat(self.blocks, 6))
+        return beta, cov, r.reshape(z.shape)
+
+    def condition(self, groups: Sequence[Group]) -> float:
+        """Condition number of the column-scaled weighted design."""
+        _, X = self._design(groups)
+        if X.shape[2] == 0:
+            return 1.0
+        A = X.reshape(-1, X.shape[2])
+        G = A.T @ A
+        d = np.sqrt(np.diag(G))
+        if np.any(d <= 1e-12 * max(d.max(), 1e-300)):
+            return float("inf")
+        lam = np.linalg.eigvalsh(G / np.outer(d, d))
+        return float(np.sqrt(lam[-1] / lam[0])) if lam[0] > 0 else float("inf")
+
+
+def _pinv_factor(G: np.ndarray, rcond: float = 1e-12):
+    """Factor of the pseudo-inverse of a Gram matrix, columns scaled to unit norm (eigenvalues below
+    ``rcond`` of the largest dropped: the minimum-norm least-squares solution)."""
+    d = np.sqrt(np.maximum(np.diag(G), 1e-300))
+    lam, V = np.linalg.eigh(G / np.outer(d, d))
+    keep = lam > rcond * max(lam[-1], 1e-300)
+    return d, V[:, keep], lam[keep]
+
+
+def _apply(factor, b: np.ndarray) -> np.ndarray:
+    d, V, lam = factor
+    return (V @ ((V.T @ (b / d)) / lam)) / d
+
+
+def _solve(G: np.ndarray, b: np.ndarray, rcond: float = 1e-12) -> np.ndarray:
+    """Least-squares coefficients from the normal equations G beta = b (see :func:`_pinv_factor`)."""
+    return _apply(_pinv_factor(G, rcond), b)
+
+
+def _refit(group: Group, scorer: Scorer, context: Sequence[Group]) -> None:
+    if group.nonlinear:
+        target = scorer.y.copy()
+        for g in context:
+            if g.offset is not None:
+                target = target - g.offset
+        others = np.concatenate([g.X for g in context], axis=2) if context else np.zeros(scorer.y.shape + (0,))
+        fit_nonlinear(group, target, others, scorer.w)
+
+
+@dataclass
+class Selection:
+    """The outcome of :func:`select_effects`: energies are held-out and weighted (unit noise)."""
+
+    selected: list[str]
+    energy_nominal: float  # the model as given, nothing fitted
+    energy_refit: float  # the model's own parameters refitted (the initial energy of the selection)
+    energy_final: float
+    alone: dict[str, float]  # round-1 held-out explained fraction of each candidate (alone, with the nuisance)
+    conditional: dict[str, float]  # fraction given the final selection (unique share for selected ones)
+    present: dict[str, float]  # unique share of each present nuisance effect's refit given the selection
+    history: list[dict] = field(default_factory=list)
+    condition: dict[str, float] = field(default_factory=dict)
+
+
+def round_one_scores(scorer: Scorer, nuisance: Sequence[Group], candidates: dict[str, Group]) -> tuple[float, dict]:
+    """(nuisance-refit energy, {candidate: held-out explained fraction alone with the nuisance})."""
+    base = scorer.energy(nuisance)
+    out = {}
+    for name, g in candidates.items():
+        _refit(g, scorer, nuisance)
+        out[name] = (base - scorer.energy([*nuisance, g])) / max(base, 1e-300)
+    return base, out
+
+
+def present_shares(scorer: Scorer, nuisance: Sequence[Group], selected: Sequence[Group]) -> dict[str, float]:
+    """Unique held-out share of each nuisance group's refit: (E without it - E with it) / E without it."""
+    full = scorer.energy([*nuisance, *selected])
+    out = {}
+    for g in nuisance:
+        rest = [h for h in nuisance if h is not g]
+        without = scorer.energy([*rest, *selected])
+        out[g.effect] = (without - full) / max(without, 1e-300)
+    return out
+
+
+def select_effects(scorer: Scorer, nuisance: Sequence[Group], candidates: dict[str, Group],
+                   thresholds: dict[str, float], allowed: dict[str, bool]) -> Selection:
+    """Forward selection with backward pruning (see the module docstring)."""
+    e_nominal = float(np.sum((scorer.y * scorer.w) ** 2))
+    e_refit = scorer.energy(nuisance)
+    chosen: list[str] = []
+    e_cur = e_refit
+    alone: dict[str, float] = {}
+    history = []
+    while len(chosen) < MAX_EFFECTS:
+        ctx = [*nuisance, *(candidates[c] for c in chosen)]
+        scores, energies = {}, {}
+        for name, g in candidates.items():
+            if name in chosen:
+                continue
+            _refit(g, scorer, ctx)
+            energies[name] = scorer.energy([*ctx, g])
+            scores[name] = (e_cur - energies[name]) / max(e_cur, 1e-300)
+        if not chosen:
+            alone = dict(scores)
+        eligible = [n for n in scores if allowed.get(n, True)]
+        if not eligible:
+            break
+        top = max(scores[n] for n in eligible)
+        near = [n for n in eligible if scores[n] >= top - TIE]
+        best = min(near, key=lambda n: (candidates[n].size, -scores[n]))
+        gain = e_cur - energies[best]
+        ok = (scores[best] > thresholds.get(best, 0.0) and gain >= ADD_MIN_REMAINING * e_cur
+              and gain >= ADD_MIN_INITIAL * e_refit)
+        history.append({"round": len(chosen) + 1, "best": best, "fraction": scores[best],
+                        "threshold": thresholds.get(best, 0.0), "accepted": bool(ok),
+                        "scores": {k: float(v) for k, v in scores.items()}})
+        if not ok:
+            break
+        chosen.append(best)
+        e_cur = energies[best]
+    # backward pruning by unique share
+    while len(chosen) > 1:
+        ctx_all = [*nuisance, *(candidates[c] for c in chosen)]
+        for c in chosen:
+            _refit(candidates[c], scorer, [g for g in ctx_all if g is not candidates[c]])
+        e_all = scorer.energy(ctx_all)
+        shares = {}
+        for c in chosen:
+            rest = [g for g in ctx_all if g is not candidates[c]]
+            shares[c] = (scorer.energy(rest) - e_all) / max(e_refit, 1e-300)
+        worst = min(shares, key=shares.get)
+        if shares[worst] >= DROP_MIN_INITIAL:
+            break
+        history.append({"pruned": worst, "unique_share": float(shares[worst])})
+        chosen.remove(worst)
+    # final conditional fractions
+    sel = [candidates[c] for c in chosen]
+    for g in sel:
+        _refit(g, scorer, [*nuisance, *(h for h in sel if h is not g)])
+    e_final = scorer.energy([*nuisance, *sel])
+    conditional = {}
+    for name, g in candidates.items():
+        if name in chosen:
+            rest = [*nuisance, *(h for h in sel if h is not g)]
+            e_without = scorer.energy(rest)
+            conditional[name] = (e_without - e_final) / max(e_without, 1e-300)
+        else:
+            _refit(g, scorer, [*nuisance, *sel])
+            conditional[name] = (e_final - scorer.energy([*nuisance, *sel, g])) / max(e_final, 1e-300)
+    for g in sel:  # leave the selected groups linearised in the final context
+        _refit(g, scorer, [*nuisance, *(h for h in sel if h is not g)])
+    present = present_shares(scorer, nuisance, sel)
+    cond = {name: scorer.condition([*nuisance, g]) for name, g in candidates.items()}
+    return Selection(chosen, e_nominal, e_refit, e_final, alone, conditional, present, history, cond)
