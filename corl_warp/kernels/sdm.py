@@ -88,8 +88,6 @@ def make_mlp_tile_kernel(h1: int, h2: int, tb: int, tk: int, tn: int, tf32: bool
     w1 (6, h1), b1 (2, h1), w2 (2 h1, h2), b2 (2, h2), w3 (2 h2, 6), b3 (1, 6) summed)."""
     if h1 % tk or h2 % tn:
         raise InputError(f"SDM hidden sizes ({h1}, {h2}) must be multiples of the tile sizes ({tk}, {tn})")
-    nk, nj = h1 // tk, h2 // tn
-
     @wp.func
     def relu(a: float):
         return wp.max(a, 0.0)
@@ -103,15 +101,20 @@ def make_mlp_tile_kernel(h1: int, h2: int, tb: int, tk: int, tn: int, tf32: bool
         b2: wp.array2d[float],
         w3: wp.array2d[float],
         b3: wp.array2d[float],
+        n_nets: int,
+        n_j: int,
+        n_k: int,
         y: wp.array2d[float],
     ):
+        # loop counts are arguments, not constants, so that Warp does not unroll the 2 x 16 x 16
+        # chunk products (an unrolled kernel takes many minutes to compile)
         row = wp.tid() * tb
         out = wp.tile_zeros(shape=(tb, 6), dtype=float)
-        for n in range(2):
+        for n in range(n_nets):
             xt = wp.tile_load(x, shape=(tb, 3), offset=(row, n * 3))
-            for j in range(nj):
+            for j in range(n_j):
                 acc = wp.tile_zeros(shape=(tb, tn), dtype=float)
-                for k in range(nk):
+                for k in range(n_k):
                     a = wp.tile_matmul(xt, wp.tile_load(w1, shape=(3, tk), offset=(n * 3, k * tk)))
                     a = wp.tile_map(relu, a + wp.tile_broadcast(wp.tile_load(b1, shape=(1, tk), offset=(n, k * tk)),
                                                                 shape=(tb, tk)))
@@ -297,6 +300,7 @@ class SDM(Effect):
             tk, tn = min(tk, h1), min(tn, h2)
             self._kernel = make_mlp_tile_kernel(h1, h2, tb, tk, tn, self.values["precision"] == "tf32")
             self._tb = tb
+            self._loops = (2, h2 // tn, h1 // tk)
             arr = lambda a: wp.array(np.ascontiguousarray(a, dtype=np.float32), dtype=float, device=dev)  # noqa: E731
             L, A = f.lin, f.ang
             self._weights = [arr(np.vstack([L.weights_t[0], A.weights_t[0]])), arr(np.vstack([L.biases[0], A.biases[0]])),
@@ -339,8 +343,8 @@ class SDM(Effect):
                   inputs=[state.body_q, state.body_qd, sim.current, self._lo, self._hi],
                   outputs=[self._x, self._count], device=dev)
         if self.mode == "mlp":
-            wp.launch_tiled(self._kernel, dim=[self._x.shape[0] // self._tb], inputs=[self._x, *self._weights],
-                            outputs=[self._y], block_dim=CUDA_BLOCK_DIM if dev.is_cuda else 1, device=dev)
+            wp.launch_tiled(self._kernel, dim=[self._x.shape[0] // self._tb],
+                            inputs=[self._x, *self._weights, *self._loops], outputs=[self._y], block_dim=CUDA_BLOCK_DIM if dev.is_cuda else 1, device=dev)
         else:
             self._torch_forward()
         wp.launch(sdm_apply_kernel, dim=sim.num_worlds, inputs=[state.body_q, self._y], outputs=[state.body_f],
