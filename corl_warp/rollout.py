@@ -10,7 +10,6 @@ import numpy as np
 import pandas as pd
 
 from .errors import InputError
-from .io.atomic import atomic_path
 from .model import HydroModel
 from .simulator import Simulator, identity_states
 
@@ -99,12 +98,3 @@ def simulate_commands(model: HydroModel, t_cmd: np.ndarray, cmd: np.ndarray, dt:
     start = identity_states(1) if x0 is None else np.asarray(x0, dtype=np.float32).reshape(1, 13)
     states = rollout(sim, start, commands[:-1, None, :])
     return log_frame(times + t_cmd[0], states[:, 0], commands)
-
-
-def write_table(df: pd.DataFrame, path) -> None:
-    """Write a table atomically as CSV or Parquet (by suffix)."""
-    with atomic_path(path) as tmp:
-        if str(path).endswith((".parquet", ".pq")):
-            df.to_parquet(tmp, index=False)
-        else:
-            df.to_csv(tmp, index=False)

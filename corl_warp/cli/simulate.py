@@ -48,7 +48,7 @@ def run_wrench(args) -> int:
 
     from ..io.tables import VELOCITY_COLUMNS, WRENCH_COLUMNS, read_wrench_table
     from ..model import load_model
-    from ..rollout import write_table
+    from ..io.atomic import write_frame
     from ..simulator import Simulator
 
     model = load_model(args.model)
@@ -59,6 +59,6 @@ def run_wrench(args) -> int:
     out = table.copy()
     for k, c in enumerate(WRENCH_COLUMNS):
         out[c] = wrench[:, k]
-    write_table(out, Path(args.out))
+    write_frame(out, Path(args.out))
     print(f"wrote {args.out}: {len(out)} rows, model {', '.join(model.effect_names) or '(no effects)'}")
     return 0

@@ -11,7 +11,7 @@ import tempfile
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["atomic_path", "atomic_write_text"]
+__all__ = ["atomic_path", "atomic_write_text", "write_frame"]
 
 
 @contextlib.contextmanager
@@ -48,3 +48,15 @@ def atomic_write_text(target: str | os.PathLike, text: str) -> None:
     """Write ``text`` to ``target`` atomically."""
     with atomic_path(target) as tmp:
         tmp.write_text(text)
+
+
+def write_frame(df, target: str | os.PathLike, fmt: str | None = None) -> Path:
+    """Write a DataFrame atomically as CSV or Parquet (``fmt``, or by the file's suffix)."""
+    target = Path(target)
+    fmt = fmt or ("parquet" if target.suffix in (".parquet", ".pq") else "csv")
+    with atomic_path(target) as tmp:
+        if fmt == "csv":
+            df.to_csv(tmp, index=False)
+        else:
+            df.to_parquet(tmp, index=False)
+    return target

@@ -31,7 +31,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import InputError
-from .atomic import atomic_path
+from .atomic import write_frame
 
 __all__ = [
     "STATE_COLUMNS",
@@ -256,12 +256,7 @@ def write_log(df: pd.DataFrame, path: str | os.PathLike, *, max_gap: float = DEF
     path = Path(path)
     fmt = _format(path)
     clean = validate_log(df, source=f"log to be written to {path}", max_gap=max_gap)
-    with atomic_path(path) as tmp:
-        if fmt == "csv":
-            clean.to_csv(tmp, index=False)
-        else:
-            clean.to_parquet(tmp, index=False)
-    return path
+    return write_frame(clean, path, fmt)
 
 
 def split_trials(df: pd.DataFrame) -> list[pd.DataFrame]:

@@ -33,7 +33,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import InputError
-from .atomic import atomic_path
+from .atomic import write_frame
 
 __all__ = [
     "VELOCITY_COLUMNS",
@@ -253,9 +253,4 @@ def write_wrench_table(df: pd.DataFrame, path: str | os.PathLike) -> Path:
     clean = validate_wrench_table(df, source=f"table for {path}")
     order = list(REQUIRED_COLUMNS) + [c for c in clean.columns if c not in REQUIRED_COLUMNS]
     clean = clean[order]
-    with atomic_path(path) as tmp:
-        if fmt == "csv":
-            clean.to_csv(tmp, index=False)
-        else:
-            clean.to_parquet(tmp, index=False)
-    return path
+    return write_frame(clean, path, fmt)
