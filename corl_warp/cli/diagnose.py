@@ -55,6 +55,15 @@ def _diagnose(args) -> int:
         raise InputError("give either trajectory logs or --table, not both")
     if not args.table and not args.logs:
         raise InputError("no data: give trajectory logs (LOG...) or --table T.csv")
+    if args.add:  # refuse a bad --add before the (long) diagnosis
+        from ..diagnose.candidates import VOCABULARY
+        from ..diagnose.table import NOT_APPLICABLE
+
+        if args.add != "best" and args.add not in VOCABULARY:
+            raise InputError(f"--add {args.add}: not a candidate effect (candidates: {', '.join(VOCABULARY)}, "
+                             f"or best)")
+        if args.table and args.add in NOT_APPLICABLE:
+            raise InputError(f"--add {args.add}: {NOT_APPLICABLE[args.add]}")
     if args.table:
         return _table(args)
     return _logs(args)

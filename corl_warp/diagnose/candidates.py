@@ -26,8 +26,8 @@ from typing import Callable
 
 import numpy as np
 
-from ..sysid.fit import _added_mass_regressors, _label, _wrench_regressors
-from ..sysid.replay import coriolis_terms, rotation_matrices
+from ..sysid.fit import FORCING_MIN, _added_mass_regressors, _label, _wrench_regressors
+from ..sysid.replay import AXES, coriolis_terms, rotation_matrices
 from .weak import WeakForm, _wrench_roles, param_array, param_value
 
 __all__ = ["VOCABULARY", "NUISANCE", "LINEAR", "NONLINEAR", "Group", "build_groups", "fit_nonlinear",
@@ -50,6 +50,7 @@ NEUTRAL = {"linear_drag": np.zeros(6), "quadratic_drag": np.zeros(6), "coupled_d
 LAG_GRID = (0.02, 0.05, 0.1, 0.2, 0.4)  # [s] starting values tried for thruster_lag
 LAG_MAX = 2.0  # [s]
 CURRENT_MAX = 3.0  # [m/s] per component
+TILT_MIN = 5.0  # roll/pitch RMS below this many attitude-noise levels: no tilt signal
 
 
 @dataclass
@@ -73,6 +74,16 @@ class Group:
     @property
     def size(self) -> int:
         return self.X.shape[2]
+
+    def delta_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) (P,) of the coefficients: the parameter's allowed range (e.g. drag and added mass >= 0,
+        a lag >= 0) minus ``base``. Fits keep to them, so that a physically impossible value (a negative
+        added mass that scales the noise away) cannot explain anything."""
+        from ..effects import EFFECTS
+
+        name = "d_pos" if self.param in ("d", "d_pos+d_neg") else self.param
+        p = EFFECTS[self.effect].param(name)
+        return np.full(self.size, p.lo) - self.base, np.full(self.size, p.hi) - self.base
 
     def values(self, delta: np.ndarray) -> np.ndarray:
         """Parameter values (P,) for coefficients ``delta``."""
@@ -108,9 +119,10 @@ def _labels(effect: str, param: str, shape: tuple) -> list[str]:
     return [_label(effect, param, idx, shape) for idx in (np.ndindex(*shape) if shape else [()])]
 
 
-def build_groups(wf: WeakForm, model, states: np.ndarray | None = None, effects=VOCABULARY, device=None
-                 ) -> dict[str, Group]:
-    """Groups of every effect in ``effects`` for ``model`` on ``states`` (default: the measured ones)."""
+def build_groups(wf: WeakForm, model, states: np.ndarray | None = None, effects=VOCABULARY, device=None,
+                 sigma_att: float = 0.0) -> dict[str, Group]:
+    """Groups of every effect in ``effects`` for ``model`` on ``states`` (default: the measured ones).
+    ``sigma_att`` [rad]: the attitude noise, below :data:`TILT_MIN` times which the roll/pitch is no signal."""
     states = wf.states if states is None else states
     R = wf.R if states is wf.states else rotation_matrices(states[:, 3:7])
     nu = states[:, 7:13]
@@ -152,7 +164,18 @@ def build_groups(wf: WeakForm, model, states: np.ndarray | None = None, effects=
             am = _added_mass_regressors(nu, nu_r)  # (n, 6 m, 6 axes): C_A(e_m) nu_r
             X = -wf.integrate(np.ascontiguousarray(am.transpose(0, 2, 1)))
             X += wf.integrate_d(np.einsum("nm,mk->nkm", nu, np.eye(6)))
-            out[eff] = Group(eff, status, par, _labels(eff, par, (6,)), base, X)
+            g = Group(eff, status, par, _labels(eff, par, (6,)), base, X)
+            ratio = forcing_ratio(wf, model, states, device)
+            weak = [m for m in range(6) if ratio[m] < FORCING_MIN]
+            if weak:  # no known force on the axis: only drag / mass is observable there
+                g.X[:, :, weak] = 0.0
+                g.notes.append("no known force excites " + ", ".join(f"{AXES[m]} (forcing/inertia {ratio[m]:.2g})"
+                                                                     for m in weak)
+                               + ": added mass there is confounded with the drag (only drag / mass is observable, "
+                                 "e.g. coast-down data) and is not fitted")
+                if len(weak) == 6:
+                    g.notes[-1] = "not identifiable: " + g.notes[-1]
+            out[eff] = g
         elif eff == "cob_offset":
             up = R[:, 2, :]  # R^T e_z
             lift = vehicle.water_density * vehicle.gravity * vehicle.volume
@@ -161,7 +184,13 @@ def build_groups(wf: WeakForm, model, states: np.ndarray | None = None, effects=
                 ek = np.zeros(3)
                 ek[k] = 1.0
                 reg[:, 3:, k] = lift * np.cross(ek, up)
-            out[eff] = Group(eff, status, par, _labels(eff, par, (3,)), base, wf.integrate(reg))
+            g = Group(eff, status, par, _labels(eff, par, (3,)), base, wf.integrate(reg))
+            tilt = float(np.sqrt(np.mean(np.sum(up[:, :2] ** 2, axis=1))))
+            if tilt < TILT_MIN * sigma_att * np.sqrt(2.0):
+                g.X[:, :, 2] = 0.0  # delta_r_z x up vanishes when level: its column would be attitude noise
+                g.notes.append(f"no roll or pitch beyond the attitude noise (tilt RMS {tilt:.2g} rad): the vertical "
+                               f"COB offset is not observable and is not fitted")
+            out[eff] = g
         elif eff == "thruster_asymmetry":
             col = wf.integrate_thrust(vehicle, wf.thrust_nodes(vehicle, tau_lag, 1.0, part="rev"))
             g = Group(eff, status, par, _labels(eff, par, ()), base, col[:, :, None])
@@ -180,6 +209,25 @@ def build_groups(wf: WeakForm, model, states: np.ndarray | None = None, effects=
         elif eff == "current":
             out[eff] = _current_group(wf, model, states, R, status, base, device)
     return out
+
+
+def forcing_ratio(wf: WeakForm, model, states: np.ndarray, device=None) -> np.ndarray:
+    """(6,) per axis: norm of the known forcing (thrust, hydrostatics and weight) over the norm of the
+    inertia term int phi' M nu. Near 0, the data are unforced on that axis (coast-down): the mass scale is
+    confounded with the drag, and refitting the added mass would only scale the noise away."""
+    from ..sysid.replay import mass_matrix
+
+    vehicle = model.vehicle
+    sim = wf.simulator(model, device)
+    R = wf.R if states is wf.states else rotation_matrices(states[:, 3:7])
+    static = _wrench_roles(sim, states, ("hydrostatic",))
+    static[:, :3] += -vehicle.mass * vehicle.gravity * R[:, 2, :]
+    tau_lag = param_value(model, "thruster_lag", "tau_lag", 0.0)
+    k_rev = param_value(model, "thruster_asymmetry", "k_rev", 1.0)
+    known = wf.integrate(static) + wf.integrate_thrust(vehicle, wf.thrust_nodes(vehicle, tau_lag, k_rev))
+    m_a = param_array(model, "added_mass", "m_a", np.zeros(6)) if model.has("added_mass") else None
+    inertia = wf.integrate_d(states[:, 7:13] @ mass_matrix(vehicle, m_a).T)
+    return np.linalg.norm(known, axis=0) / np.maximum(np.linalg.norm(inertia, axis=0), 1e-300)
 
 
 def _current_group(wf: WeakForm, model, states, R, status, base, device) -> Group:

@@ -153,7 +153,8 @@ def diagnose_logs(model, logs: Sequence | None = None, *, window: float = WINDOW
     sigma_nu, sigma_att = velocity_noise(trials), attitude_noise(trials)
     y = wf.residual(model, device=device)
     sigma = noise_weights(wf, model, sigma_nu, sigma_att, y=y, device=device)
-    groups = build_groups(wf, model, effects=tuple(dict.fromkeys([*NUISANCE, *effects])), device=device)
+    groups = build_groups(wf, model, effects=tuple(dict.fromkeys([*NUISANCE, *effects])), device=device,
+                          sigma_att=sigma_att)
     nuisance = [groups.pop(n) for n in NUISANCE if n in groups and model.has(n)]
     for n in NUISANCE:  # a nuisance effect the model lacks is a candidate only if asked for
         if n in groups and n not in effects:
@@ -166,7 +167,9 @@ def diagnose_logs(model, logs: Sequence | None = None, *, window: float = WINDOW
     allowed, cond = {}, {}
     for name, g in groups.items():
         cond[name] = scorer.condition([*nuisance, g]) if not g.nonlinear else float("nan")
-        allowed[name] = not g.notes and (g.nonlinear or name == "coupled_drag" or cond[name] < COND_LIMIT)
+        blocked = any(n.startswith("not identifiable") or n.startswith("no reverse") or n.startswith("the model has no")
+                      for n in g.notes)
+        allowed[name] = not blocked and (g.nonlinear or name == "coupled_drag" or cond[name] < COND_LIMIT)
     sel = select_effects(scorer, nuisance, groups, null.thresholds, allowed)
     for name, g in groups.items():
         if g.nonlinear:
@@ -180,6 +183,10 @@ def diagnose_logs(model, logs: Sequence | None = None, *, window: float = WINDOW
     _baseline_and_where(diag, scorer, sigma_nu, sigma_att, horizon, device, velocity_errors)
     _within_noise(diag)
     diag.verdict, diag.message = _verdict(diag)
+    caveats = [f"{r['effect']}: {n}" for r in diag.ranking for n in r["notes"]
+               if n.startswith(("not identifiable", "no known force", "no reverse", "the model has no", "no roll"))]
+    if caveats:
+        diag.message += " (cannot tell from these data: " + "; ".join(caveats) + ")"
     return diag
 
 
@@ -187,7 +194,7 @@ def _within_noise(diag: LogDiagnosis) -> None:
     """A present effect whose refit is detectable while the residual is already at the noise level of the
     null replicates: its parameters are fine for practical purposes; it is not flagged (only noted)."""
     null_max = max(diag.null.noise_ratio) if diag.null.noise_ratio else 1.0
-    if diag.baseline["residual_to_noise"] > CLEAN_MARGIN * null_max:
+    if diag.baseline["residual_to_noise_nominal"] > CLEAN_MARGIN * null_max:
         return
     for r in diag.ranking:
         if r["significant"] and r["status"] == "present":
@@ -233,7 +240,7 @@ def _ranking(scorer, nuisance, groups, sel: Selection, null: NullCalibration, al
         params, est = _estimates(g, coef, cov)
         thr = null.thresholds.get(name, 0.0)
         notes = list(g.notes)
-        if not allowed.get(name, True) and not g.notes:
+        if not allowed.get(name, True) and not any(n.startswith("not identifiable") for n in notes):
             notes.append(f"not identifiable from these data (condition number {cond.get(name, float('inf')):.3g} "
                          f"with the model's own parameters)")
         if thr > INCONCLUSIVE:

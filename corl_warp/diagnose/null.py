@@ -142,7 +142,7 @@ def calibrate(wf: WeakForm, null_model, sigma: np.ndarray, sigma_nu: np.ndarray,
     for b in range(replicates):
         states = perturb_states(sims[b], rng, sigma_nu, sigma_att)
         y = wf.residual(null_model, states, device)
-        groups = build_groups(wf, null_model, states, effects, device)
+        groups = build_groups(wf, null_model, states, effects, device, sigma_att)
         nuisance = [groups.pop(n) for n in NUISANCE if n in groups and null_model.has(n)]
         scorer = Scorer(y, sigma, wf.win, folds or FOLDS)
         base, sc = round_one_scores(scorer, nuisance, groups)

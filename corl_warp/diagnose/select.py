@@ -4,8 +4,9 @@ The weak-form residual y (Nw windows x 6 axes) is divided per axis by its noise 
 sigma (so every equation has unit noise variance). Groups of columns are fitted by least
 squares; their score is the reduction of the *held-out* residual energy under blocked
 cross-validation within trials: each trial's windows are cut into ``folds`` contiguous blocks;
-block k of every trial is the test set of fold k, and the windows next to it (which overlap it
-by half a window) are left out of its training set. Leave-one-trial-out is not used: with
+block k of trial i is in the test set of fold (k + i) mod ``folds`` (rotated, so that the starts
+of all trials, e.g. the fast ends of coast-downs, are not held out together), and the windows
+next to a test block (which overlap it by half a window) are left out of that fold's training set. Leave-one-trial-out is not used: with
 single-axis trials it extrapolates the nuisance refit badly (diagnosis.md, failure mode 3).
 
 Selection: the present model's own parameters (:data:`.candidates.NUISANCE`) are always
@@ -47,7 +48,8 @@ def make_folds(win: Windows, folds: int = FOLDS) -> list[tuple[np.ndarray, np.nd
     for i in np.unique(win.trial):
         idx = np.flatnonzero(win.trial == i)
         m = len(idx)
-        fold[idx] = np.minimum((win.k[idx] * folds) // max(m, 1), folds - 1)
+        block = np.minimum((win.k[idx] * folds) // max(m, 1), folds - 1)
+        fold[idx] = (block + i) % folds  # rotated per trial: the trials' starts do not all share one fold
     out = []
     for f in range(folds):
         test = fold == f
@@ -98,6 +100,13 @@ class Scorer:
         X = np.concatenate(cols, axis=2) if cols else np.zeros(self.y.shape + (0,))
         return target * self.w, X * self.w[None, :, None]
 
+    @staticmethod
+    def _bounds(groups: Sequence[Group]) -> tuple[np.ndarray, np.ndarray]:
+        if not groups:
+            return np.zeros(0), np.zeros(0)
+        lo, hi = zip(*(g.delta_bounds() for g in groups))
+        return np.concatenate(lo), np.concatenate(hi)
+
     def heldout(self, groups: Sequence[Group]) -> np.ndarray:
         """(Nw, 6) weighted held-out residuals: each window predicted by the fit on its fold's training set."""
         z, X = self._design(groups)
@@ -109,11 +118,14 @@ class Scorer:
         cached = self._gram.get(key)
         if cached is None or cached[0] != X.shape:
             cached = (X.shape, [None] * len(self.folds))
+        lo, hi = self._bounds(groups)
         for f, (train, test) in enumerate(self.folds):
             A = X[train].reshape(-1, P)
             if cached[1][f] is None:
-                cached[1][f] = _pinv_factor(A.T @ A)
-            beta = _apply(cached[1][f], A.T @ z[train].reshape(-1))
+                G = A.T @ A
+                cached[1][f] = (G, _pinv_factor(G))
+            G, factor = cached[1][f]
+            beta = _bounded(G, A.T @ z[train].reshape(-1), factor, lo, hi)
             out[test] = z[test] - X[test] @ beta
         if not any(g.nonlinear for g in groups):
             self._gram[key] = cached
@@ -133,7 +145,9 @@ class Scorer:
         if P == 0:
             return np.zeros(0), np.zeros((0, 0)), z
         A = X.reshape(-1, P)
-        beta = _solve(A.T @ A, A.T @ z.reshape(-1))
+        G = A.T @ A
+        lo, hi = self._bounds(groups)
+        beta = _bounded(G, A.T @ z.reshape(-1), _pinv_factor(G), lo, hi)
         r = z.reshape(-1) - A @ beta
         cov, _ = _robust_cov(A, r, np.repeat(self.blocks, 6))
         return beta, cov, r.reshape(z.shape)
@@ -144,6 +158,9 @@ class Scorer:
         if X.shape[2] == 0:
             return 1.0
         A = X.reshape(-1, X.shape[2])
+        A = A[:, np.any(A != 0.0, axis=0)]  # columns set to zero on purpose (unforced axes) do not count
+        if A.shape[1] == 0:
+            return float("inf")
         G = A.T @ A
         d = np.sqrt(np.diag(G))
         if np.any(d <= 1e-12 * max(d.max(), 1e-300)):
@@ -155,15 +172,40 @@ class Scorer:
 def _pinv_factor(G: np.ndarray, rcond: float = 1e-12):
     """Factor of the pseudo-inverse of a Gram matrix, columns scaled to unit norm (eigenvalues below
     ``rcond`` of the largest dropped: the minimum-norm least-squares solution)."""
-    d = np.sqrt(np.maximum(np.diag(G), 1e-300))
-    lam, V = np.linalg.eigh(G / np.outer(d, d))
-    keep = lam > rcond * max(lam[-1], 1e-300)
-    return d, V[:, keep], lam[keep]
+    diag = np.diag(G).copy()
+    live = diag > 1e-24 * max(float(diag.max(initial=0.0)), 1e-300)  # all-zero columns get coefficient 0
+    d = np.sqrt(diag[live])
+    lam, V = np.linalg.eigh(G[np.ix_(live, live)] / np.outer(d, d))
+    keep = lam > rcond * max(lam[-1], 1e-300) if len(lam) else np.zeros(0, dtype=bool)
+    return live, d, V[:, keep], lam[keep]
 
 
 def _apply(factor, b: np.ndarray) -> np.ndarray:
-    d, V, lam = factor
-    return (V @ ((V.T @ (b / d)) / lam)) / d
+    live, d, V, lam = factor
+    out = np.zeros(len(live))
+    if len(d):
+        out[live] = (V @ ((V.T @ (b[live] / d)) / lam)) / d
+    return out
+
+
+def _bounded(G: np.ndarray, b: np.ndarray, factor, lo: np.ndarray, hi: np.ndarray, iters: int = 8) -> np.ndarray:
+    """Least squares G x = b within lo <= x <= hi: the unconstrained solution, then (active set) the
+    violating coefficients clamped at their bound and the others solved again, until none violates."""
+    x = _apply(factor, b)
+    fixed = np.zeros(len(x), dtype=bool)
+    for _ in range(iters):
+        tol = 1e-9 * (1.0 + np.abs(x))
+        viol = ~fixed & ((x < lo - tol) | (x > hi + tol))
+        if not viol.any():
+            break
+        fixed |= viol
+        x = np.where(fixed, np.clip(x, lo, hi), x)
+        free = ~fixed
+        if not free.any():
+            break
+        rhs = b[free] - G[np.ix_(free, fixed)] @ x[fixed]
+        x[free] = _solve(G[np.ix_(free, free)], rhs)
+    return x
 
 
 def _solve(G: np.ndarray, b: np.ndarray, rcond: float = 1e-12) -> np.ndarray:

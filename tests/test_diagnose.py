@@ -1,0 +1,256 @@
+"""Model diagnosis on simulator logs with a hidden effect, on wrench tables, and through the CLI.
+
+Logs are excitation trials of a "true" model (corl_warp.diagnose.synthetic: the nominal plus one
+hidden effect) with realistic sensor noise (5 mm, 5 mm/s, 3 mrad/s, 2 mrad). For every hidden effect
+the diagnosis must rank it first and significant, flag no other missing effect, and adding it must
+cut the held-out error at least in half; the correct model must come back clean. One seed per case
+here; benchmarks/diagnosis_confusion.py runs several seeds and excitation sequences.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from corl_warp.cli import main
+from corl_warp.diagnose import add_effect, add_effect_table, diagnose_logs, diagnose_table
+from corl_warp.diagnose.candidates import VOCABULARY
+from corl_warp.diagnose.select import make_folds
+from corl_warp.diagnose.synthetic import COUPLED, HIDDEN, M_A, C, D, hidden_effect_case
+from corl_warp.diagnose.weak import WeakForm, fast_lag_states
+from corl_warp.model import model_from_effects
+from corl_warp.sysid.replay import Trial, load_trials
+
+SEED = 1
+HALF = 0.5  # adding the top effect must cut the held-out error at least in half
+EXAMPLES = Path(__file__).resolve().parent.parent / "assets" / "examples"
+# recovered parameters of the added effect (fitted on all the data): (tolerance kind, value)
+PARAM_TOL = {"quadratic_drag": ("rtol", 0.1), "added_mass": ("rtol", 0.1), "current": ("atol", 0.01),
+             "net_buoyancy": ("rtol", 0.05), "cob_offset": ("atol", 3e-4), "thruster_lag": ("rtol", 0.05),
+             "thruster_asymmetry": ("atol", 0.02), "coupled_drag": ("rtol", 0.2)}
+RANKING_KEYS = {"effect", "explained_fraction", "significant", "params", "status", "null_threshold"}
+
+
+# --------------------------------------------------------------------------- pieces
+
+def test_weak_residual_of_the_generating_model_is_small():
+    """Noise-free data of the model itself (fine physics steps): the integral residual is a small part of the
+    thrust it balances, and a missing effect is not."""
+    from corl_warp.sysid.trials import excitation_trials
+
+    truth = model_from_effects(["buoyancy", ("linear_drag", {"d": D}), ("quadratic_drag", {"c": C}),
+                                ("added_mass", {"m_a": M_A})])
+    logs = excitation_trials(truth, 1, 12.0, kind="steps", noise="none", seed=3, substeps=8)
+    wf = WeakForm(load_trials([logs["excitation"]], 6))
+    scale = np.abs(wf.integrate_thrust(truth.vehicle, wf.thrust_nodes(truth.vehicle, 0.0, 1.0))).mean(axis=0)
+    rel = np.abs(wf.residual(truth)).mean(axis=0) / scale
+    assert np.all(rel < 0.01), rel
+    rel_missing = np.abs(wf.residual(truth.without("quadratic_drag"))).mean(axis=0) / scale
+    assert np.all(rel_missing > 5 * rel), rel_missing
+
+
+def test_lag_state_and_folds():
+    rng = np.random.default_rng(0)
+    target = rng.normal(size=(40, 6))
+    for t in (0.02 * np.arange(40), np.cumsum(rng.uniform(0.01, 0.05, 40))):
+        np.testing.assert_allclose(fast_lag_states(t, target, 0.15), _lag_loop(t, target, 0.15), atol=1e-12)
+    still = np.zeros(13)
+    still[6] = 1.0
+    trials = [Trial("s", str(i), 0.02 * np.arange(n), np.tile(still, (n, 1)), np.zeros((n, 6)), np.arange(n))
+              for i, n in enumerate((600, 400))]
+    win = WeakForm(trials).win
+    folds = make_folds(win, 5)
+    assert len(folds) == 5
+    tested = np.zeros(len(win), dtype=int)
+    for train, test in folds:
+        tested += test
+        assert not (train & test).any()
+        for j in np.flatnonzero(test):  # windows overlapping a test window are not trained on
+            same = win.trial == win.trial[j]
+            assert not (train & same & (np.abs(win.k - win.k[j]) == 1)).any()
+    assert np.all(tested == 1)
+    first = [np.flatnonzero(test & (win.k == 0)) for _, test in folds]
+    assert sum(len(f) == 2 for f in first) == 0  # the trials' starts are held out in different folds
+
+
+def _lag_loop(t, target, tau):
+    """T' = (target - T) / tau with the targets held over each interval, exactly, row by row."""
+    out = np.zeros_like(target)
+    for k in range(1, len(t)):
+        a = np.exp(-(t[k] - t[k - 1]) / tau)
+        out[k] = target[k - 1] + (out[k - 1] - target[k - 1]) * a
+    return out
+
+
+# --------------------------------------------------------------------------- hidden effects
+
+def _params_close(effect, fitted, truth):
+    kind, tol = PARAM_TOL[effect]
+    fitted, truth = np.asarray(fitted, float).reshape(-1), np.asarray(truth, float).reshape(-1)
+    if effect == "added_mass":  # the translational added masses; the rotational ones are small
+        fitted, truth = fitted[:3], truth[:3]
+    if effect == "coupled_drag":
+        nz = np.flatnonzero(truth)
+        fitted, truth = fitted[nz], truth[nz]
+    if kind == "rtol":
+        return np.allclose(fitted, truth, rtol=tol, atol=0.0), (fitted, truth)
+    return np.allclose(fitted, truth, rtol=0.0, atol=tol), (fitted, truth)
+
+
+@pytest.mark.parametrize("effect", list(HIDDEN))
+def test_hidden_effect_ranked_first_and_added(effect):
+    nominal, truth, trials = hidden_effect_case(effect, SEED)
+    d = diagnose_logs(nominal, trials=trials, seed=SEED, velocity_errors=False)
+    top = d.ranking[0]
+    assert top["effect"] == effect and top["significant"] and top["status"] == "missing", d.summary()
+    assert [r["effect"] for r in d.ranking if r["significant"] and r["status"] == "missing"] == [effect], d.summary()
+    assert d.verdict == "missing" and d.best == effect
+    assert top["explained_fraction"] > top["null_threshold"] and 0.0 <= top["explained_fraction"] <= 1.0
+    assert {r["effect"] for r in d.ranking} >= set(VOCABULARY) - {"linear_drag"}
+    assert all(RANKING_KEYS <= set(r) for r in d.ranking)
+
+    added = add_effect(nominal, trials, "best", d)
+    assert added.effect == effect and added.model.has(effect)
+    ratio_res, ratio_vel = added.improvement("residual_error_norm"), added.improvement("velocity_error_norm")
+    print(f"{effect}: explained {top['explained_fraction']:.4f} (threshold {top['null_threshold']:.3f}); held-out "
+          f"error after/before: residual {ratio_res:.3f}, velocity {ratio_vel:.3f}")
+    assert ratio_res <= HALF and ratio_vel <= HALF, added.summary()
+    worst = max(added.before["residual_rms"], key=lambda a: added.before["residual_rms"][a] /
+                added.noise["residual"][a])
+    assert added.after["residual_rms"][worst] <= HALF * added.before["residual_rms"][worst]
+    e = added.model.effect(effect)
+    key = {"quadratic_drag": "c", "added_mass": "m_a", "coupled_drag": "C"}.get(effect, next(iter(HIDDEN[effect])))
+    ok, detail = _params_close(effect, e.values[key][0], HIDDEN[effect][key])
+    assert ok, detail
+
+
+def test_correct_model_comes_back_clean():
+    nominal, truth, trials = hidden_effect_case("none", SEED)
+    d = diagnose_logs(nominal, trials=trials, seed=SEED)
+    assert not any(r["significant"] for r in d.ranking), d.summary()
+    assert d.verdict == "clean" and d.best is None and "nothing is missing" in d.message
+    with pytest.raises(Exception, match="no significant effect"):
+        add_effect(nominal, trials, "best", d)
+    b = d.baseline
+    assert set(b["residual_rms"]) == {"Fx", "Fy", "Fz", "Mx", "My", "Mz"} and b["velocity_rmse"]["u"] < 0.01
+    assert set(d.where["per_manoeuvre"]) == {"coasting", "turning", "accelerating", "steady"}
+
+
+def test_too_short_says_so():
+    nominal, truth, trials = hidden_effect_case("current", SEED, n_trials=1, duration=6.0)
+    d = diagnose_logs(nominal, trials=trials)
+    assert d.verdict == "too_short" and d.ranking == [] and "too short to tell" in d.message
+
+
+def test_coastdown_only_does_not_report_added_mass():
+    """Coast-down data (thrust off): added mass and drag are confounded (only drag / mass is observable);
+    the diagnosis says so and reports no added mass (diagnosis.md, failure mode 4)."""
+    from corl_warp.sysid.trials import coastdown_trials
+
+    nominal, truth = model_from_effects(["buoyancy", ("linear_drag", {"d": D}), ("quadratic_drag", {"c": C})]), \
+        model_from_effects(["buoyancy", ("linear_drag", {"d": D}), ("quadratic_drag", {"c": C}),
+                            ("added_mass", {"m_a": M_A})])
+    logs = coastdown_trials(truth, axes="uvw", n_per_direction=2, drive_time=4.0, coast_time=6.0, seed=SEED)
+    cut = []
+    for tr in load_trials(list(logs.values()), 6):
+        k = int(np.searchsorted(tr.t, 4.0))
+        cut.append(Trial(tr.source, tr.trial, tr.t[k:], tr.states[k:], tr.cmd[k:], tr.rows[k:]))
+    d = diagnose_logs(nominal, trials=cut, seed=SEED, velocity_errors=False)
+    am = next(r for r in d.ranking if r["effect"] == "added_mass")
+    assert not am["significant"] and any("only drag / mass is observable" in n for n in am["notes"])
+    assert not any(r["significant"] and r["status"] == "missing" for r in d.ranking), d.summary()
+    assert "cannot tell" in d.message
+
+
+# --------------------------------------------------------------------------- wrench tables
+
+def _table(model, n=900, seed=0) -> pd.DataFrame:
+    from corl_warp.cfd.sample import sample_velocities
+    from corl_warp.diagnose.table import model_table_wrench
+
+    kinds = ("linear", "angular", "coupled")
+    nu = np.concatenate([sample_velocities(k, n // 3, seed + i) for i, k in enumerate(kinds)])
+    w = model_table_wrench(model, nu)
+    df = pd.DataFrame(np.concatenate([nu, w], 1), columns=[*"uvwpqr", "Fx", "Fy", "Fz", "Mx", "My", "Mz"])
+    df["kind"] = np.repeat(kinds, n // 3)
+    return df
+
+
+LIN, QUAD, CPL = ("linear_drag", {"d": D}), ("quadratic_drag", {"c": C}), ("coupled_drag", {"C": COUPLED.tolist()})
+
+
+@pytest.mark.parametrize("case,truth,nominal", [("quadratic_drag", [LIN, QUAD], [LIN]),
+                                                ("coupled_drag", [LIN, QUAD, CPL], [LIN, QUAD]),
+                                                ("none", [LIN, QUAD], [LIN, QUAD])])
+def test_table_diagnosis(case, truth, nominal):
+    df = _table(model_from_effects(truth))
+    d = diagnose_table(model_from_effects(nominal), df)
+    if case == "none":
+        assert d.verdict == "clean" and not any(r["significant"] for r in d.ranking), d.summary()
+        return
+    assert d.ranking[0]["effect"] == case and d.ranking[0]["significant"], d.summary()
+    assert d.ranking[0]["explained_fraction"] > 0.99
+    new, report = add_effect_table(d, "best")
+    assert new.has(case) and report["heldout"]["ratio"] < 0.01
+    again = diagnose_table(new, df)
+    assert again.verdict == "clean", again.summary()
+    if case == "coupled_drag":  # the heat maps show the products the model misses
+        assert d.where["per_axis"]["Mz"]["heatmap"] == ["u", "v"] and d.where["per_axis"]["Fx"]["heatmap"] == ["v", "w"]
+
+
+# --------------------------------------------------------------------------- command line
+
+def test_cli_loop_on_the_example_logs(tmp_path, capsys):
+    """The tutorial's first steps: the shipped example logs (a current and quadratic drag the nominal lacks)."""
+    logs = [str(EXAMPLES / "logs" / "steps.csv")]
+    out = tmp_path / "d1"
+    rc = main(["diagnose", *logs, "--model", str(EXAMPLES / "nominal.toml"), "--out", str(out), "--add", "best",
+               "--replicates", "2"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "where it fails" in text and "verdict: missing: current" in text
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["ranking"][0]["effect"] == "current" and rep["ranking"][0]["significant"]
+    assert all(RANKING_KEYS <= set(r) for r in rep["ranking"])
+    assert set(rep["baseline"]["residual_rms"]) == {"Fx", "Fy", "Fz", "Mx", "My", "Mz"}
+    assert rep["added"]["effect"] == "current" and rep["added"]["heldout"]["ratio_residual"] < HALF
+    for name in ("report.html", "residual_vs_velocity.png", "residual_time.png", "manoeuvres.png", "ranking.png",
+                 "traces.png", "add_current.png", "model_plus_current.toml", "model_plus_current.fit.json"):
+        assert (out / name).is_file(), name
+    html = (out / "report.html").read_text()
+    assert "data:image/png;base64," in html and "Which effect is missing" in html
+    from corl_warp.model import load_model
+
+    assert load_model(out / "model_plus_current.toml").has("current")
+
+
+def test_cli_table_and_errors(tmp_path, capsys):
+    from corl_warp.io.tables import write_wrench_table
+
+    table = tmp_path / "t.csv"
+    write_wrench_table(_table(model_from_effects([LIN, QUAD, CPL]), n=600), table)
+    nominal = tmp_path / "nominal.toml"
+    model_from_effects([LIN, QUAD]).save(nominal)
+    out = tmp_path / "t1"
+    assert main(["diagnose", "--table", str(table), "--model", str(nominal), "--out", str(out), "--add", "best"]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["kind"] == "table" and rep["ranking"][0]["effect"] == "coupled_drag"
+    assert rep["added"]["effect"] == "coupled_drag"
+    for name in ("report.html", "table_heatmaps.png", "table_residual_vs_velocity.png", "model_plus_coupled_drag.toml"):
+        assert (out / name).is_file(), name
+    capsys.readouterr()
+    out2 = tmp_path / "t2"
+    assert main(["diagnose", "--table", str(table), "--model", str(out / "model_plus_coupled_drag.toml"),
+                 "--out", str(out2), "--add", "best"]) == 0
+    text = capsys.readouterr().out
+    assert "nothing to add" in text and "nothing is missing" in text
+    assert not (out2 / "model_plus_coupled_drag.toml").exists()
+    assert main(["diagnose", str(table), "--table", str(table), "--model", str(nominal), "--out", str(out2)]) == 1
+    assert "not both" in capsys.readouterr().err
+    assert main(["diagnose", "--table", str(table), "--model", str(nominal), "--out", str(out2),
+                 "--add", "thruster_lag"]) == 1
+    assert "thrusters are not part of a wrench table" in capsys.readouterr().err
