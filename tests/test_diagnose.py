@@ -140,6 +140,25 @@ def test_correct_model_comes_back_clean():
     assert set(d.where["per_manoeuvre"]) == {"coasting", "turning", "accelerating", "steady"}
 
 
+def test_irregular_rows():
+    """Irregularly sampled logs (rows dropped where the held command does not change): the same answer."""
+    nominal, truth, trials = hidden_effect_case("current", SEED, n_trials=2, kind="steps")
+    rng = np.random.default_rng(SEED)
+    irregular = []
+    for tr in trials:
+        same = np.r_[False, np.all(tr.cmd[1:] == tr.cmd[:-1], axis=1)]
+        keep = ~(same & (rng.uniform(size=len(tr.t)) < 0.5))
+        keep[-1] = True
+        irregular.append(Trial(tr.source, tr.trial, tr.t[keep], tr.states[keep], tr.cmd[keep], tr.rows[keep]))
+    assert irregular[0].uniform_step() is None
+    d = diagnose_logs(nominal, trials=irregular, seed=SEED, velocity_errors=False)
+    assert d.ranking[0]["effect"] == "current" and d.ranking[0]["significant"], d.summary()
+    # missing effects only: the null of an irregular log runs on a 0.01 s grid with 0.005 s physics steps, finer
+    # than these synthetic data (0.01 s), whose discretisation then looks like a slightly wrong added mass
+    assert [r["effect"] for r in d.ranking if r["significant"] and r["status"] == "missing"] == ["current"]
+    np.testing.assert_allclose(d.ranking[0]["params"]["v_c"], HIDDEN["current"]["v_c"], atol=0.01)
+
+
 def test_too_short_says_so():
     nominal, truth, trials = hidden_effect_case("current", SEED, n_trials=1, duration=6.0)
     d = diagnose_logs(nominal, trials=trials)
