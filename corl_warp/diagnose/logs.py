@@ -200,6 +200,7 @@ def _within_noise(diag: LogDiagnosis) -> None:
         if r["significant"] and r["status"] == "present":
             r["significant"] = False
             r["selected_order"] = None
+            r["notes"] = [n.replace("; they look wrong", "") for n in r["notes"]]
             r["notes"].append(f"a refit removes {r['explained_fraction']:.0%} more of the held-out residual, but the "
                               f"residual is already at the noise level: optional")
     _sort_ranking(diag.ranking)
@@ -263,8 +264,8 @@ def _ranking(scorer, nuisance, groups, sel: Selection, null: NullCalibration, al
         rows.append({"effect": g.effect, "status": "present", "explained_fraction": float(np.clip(share, 0.0, 1.0)),
                      "explained_fraction_alone": None, "significant": bool(sig), "null_threshold": thr,
                      "selected_order": None, "identifiable": True, "condition_number": None, "params": params,
-                     "estimates": est, "notes": ["the model's own parameters, refitted as nuisance; significant: "
-                                                 "they look wrong"]})
+                     "estimates": est, "notes": ["the model's own parameters, refitted as nuisance"
+                                                 + ("; they look wrong" if sig else "")]})
     # selected effects in selection order, then other significant ones, then the rest by how close they come
     # to their null threshold
     _sort_ranking(rows)
