@@ -10,6 +10,14 @@ from pathlib import Path
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
+def setup_threads(device: str) -> None:
+    """One torch thread on the CPU: on a small shared machine more threads thrash (notes/rsl-rl.md)."""
+    import torch
+
+    if str(device).startswith("cpu"):
+        torch.set_num_threads(1)
+
+
 def environment(device: str) -> dict:
     import numpy
     import torch

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import environment, save, timed  # noqa: E402
+from _common import environment, save, setup_threads, timed  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 # dense peak [FLOP/s] of the SXM parts (NVIDIA datasheets); H200 has the H100's compute
@@ -40,6 +40,7 @@ def main() -> None:
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING
+    setup_threads(args.device)
     from corl_warp import Simulator, model_from_effects
     from corl_warp.simulator import identity_states
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import environment, save, timed  # noqa: E402
+from _common import environment, save, setup_threads, timed  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DRAG_NAMES = ("box", "linear", "sdm_mlp", "sdm_baked")
@@ -43,6 +43,7 @@ def main() -> None:
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING
+    setup_threads(args.device)
     from corl_warp import Simulator, model_from_effects
     from corl_warp.simulator import identity_states
 
