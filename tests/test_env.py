@@ -354,3 +354,52 @@ def test_reward_overrides():
     for bad in ("p_scale", "nope=1", "p_scale=0"):
         with pytest.raises(ValueError):
             reward_spec("balanced", bad)
+
+
+def test_reward_shaping_terms():
+    """The wide and fine position Gaussians: off in the paper's sets, exact by hand when on."""
+    for name in ("conservative", "balanced", "aggressive"):
+        assert REWARDS[name][1]["lambda_pw"] == 0.0 and REWARDS[name][1]["lambda_pf"] == 0.0
+    spec = reward_spec("balanced", "lambda_pw=1.0, pw_scale=3, lambda_pf=0.5, pf_scale=0.2")
+    z3, ident, z6 = np.zeros((1, 3)), np.array([[0.0, 0.0, 0.0, 1.0]]), np.zeros((1, 6))
+    for d in (0.0, 0.1, 0.3, 2.0):
+        p = np.array([[0.0, 0.0, d]])
+        want = (0.4 * math.exp(-d * d) + 0.9 + 0.2 + 1.0 * math.exp(-(d / 3) ** 2)
+                + 0.5 * math.exp(-(d / 0.2) ** 2))
+        assert reward_warp(spec, p, ident, ident, z3, z3, z6)[0] == pytest.approx(want, abs=1e-6)
+        assert reward_numpy(spec, p, ident, ident, z3, z3, z6)[0] == pytest.approx(want, abs=1e-12)
+    for bad in ("pw_scale=0", "pf_scale=-1"):
+        with pytest.raises(ValueError):
+            reward_spec("balanced", bad)
+
+
+def test_reward_scale(model):
+    """PPO gets reward_scale * reward; the logs keep the unscaled reward."""
+    a = actions(8, seed=3)
+    r1, r2 = [], []
+    for scale, out in ((1.0, r1), (0.25, r2)):
+        env = make_env(model, n=8, seed=4, reward_scale=scale)
+        _, rew, _, extras = env.step(a)
+        out += [rew, extras["log"]["Metrics/step_reward"]]
+    torch.testing.assert_close(r2[0], 0.25 * r1[0])
+    torch.testing.assert_close(r2[1], r1[1])
+    with pytest.raises(ValueError):
+        PoseEnvConfig(reward_scale=0.0).validate()
+
+
+def test_std_cap_schedule(model, tmp_path):
+    """final_std caps the action std from std_anneal_start on, down to final_std at the last iteration."""
+    from corl_warp.train.runner import TrainConfig, train
+
+    cfg = TrainConfig(num_envs=32, iterations=4, num_steps_per_env=4, out=str(tmp_path / "run"), device="cpu",
+                      init_std=0.8, final_std=0.1, std_anneal_start=0.5, export=False,
+                      use_clipped_value_loss=False, entropy_coef=0.01)
+    res = train(cfg, model=model, print_fn=lambda *a, **k: None)
+    std = [h["action_std"] for h in res.history]  # as used in each iteration's last mini-batch (before the cap)
+    assert std[0] > 0.7 and std[1] > 0.7 and std[2] > 0.7  # no cap before half-way
+    assert std[3] == pytest.approx(0.45, abs=0.02)  # capped after iteration 2: half-way from ~0.8 to 0.1
+    ckpt = torch.load(res.checkpoint, map_location="cpu", weights_only=False)
+    std_param = [v for k, v in ckpt["actor_state_dict"].items() if k.endswith("std_param")][0]
+    torch.testing.assert_close(std_param, torch.full_like(std_param, 0.1))
+    saved = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert saved["rsl_rl"]["algorithm"]["use_clipped_value_loss"] is False

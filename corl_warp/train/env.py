@@ -61,6 +61,7 @@ class PoseEnvConfig:
     episode_length_s: float = 10.0  # [s]
     reward: str = "balanced"  # conservative | balanced | aggressive | survey
     reward_overrides: str = ""  # coefficient overrides "key=value,...", e.g. "p_scale=3.0" (default: the paper's)
+    reward_scale: float = 1.0  # the reward handed to PPO is this times the reward (the logs show it unscaled)
     spawn_radius: float = 5.0  # [m] start position uniform in this ball about the goal
     spawn_yaw_range: float = math.pi  # [rad] start yaw uniform in +/- this
     spawn_tilt_range: float = math.radians(15.0)  # [rad] start roll and pitch uniform in +/- this
@@ -84,6 +85,8 @@ class PoseEnvConfig:
             raise InputError(f"num_envs must be >= 1, got {self.num_envs}")
         if self.dt <= 0 or self.episode_length_s < self.dt:
             raise InputError(f"need dt > 0 and episode_length_s >= dt (got {self.dt}, {self.episode_length_s})")
+        if not self.reward_scale > 0:
+            raise InputError(f"reward_scale must be > 0, got {self.reward_scale}")
         for name in ("spawn_radius", "fail_radius", "dr_volume_frac", "dr_cob_radius", "payload_mass",
                      "payload_volume", "success_hold_s"):
             if getattr(self, name) < 0:
@@ -511,7 +514,8 @@ class AUVPoseEnv(VecEnv):
             sim.write_states(self._state, self._mask)
             self._observe()
         extras = {"time_outs": self._time_out_t.clone(), "log": self._log()}
-        return self.get_observations(), self._rew_t.clone(), self._done_t.clone(), extras
+        rew = self._rew_t.clone() if c.reward_scale == 1.0 else self._rew_t * c.reward_scale
+        return self.get_observations(), rew, self._done_t.clone(), extras
 
     # -- logging -------------------------------------------------------------------------
     def _log(self) -> dict:

@@ -17,7 +17,13 @@ Tank study (paper "Rewards"): r = sum_m lambda_m exp(-||m||^2), m in {p, q, v, a
 - ||q||: orientation error, the angle of the relative rotation q_goal^-1 q, in [0, pi] [rad];
 - ||v||: the body-frame LINEAR velocity [m/s] (angular velocity is not in this term; the
   survey reward has a separate r_w for it);
-- ||a||^2 = a2, the six clipped commands.
+- ||a||^2 = a2, the six clipped commands;
+- plus two optional position Gaussians of the same form, shaping on top of the paper's reward
+  (lambda_pw = lambda_pf = 0 in the paper's sets): lambda_pw exp(-||p / pw_scale||^2), a wide one
+  (e.g. 3 m) that keeps a gradient towards the goal from spawns several metres away, where the
+  paper's exp(-||p||^2) is ~0; and lambda_pf exp(-||p / pf_scale||^2), a fine one (e.g. 0.2 m)
+  that pays for holding the last decimetres against a steady force (the paper's term changes by
+  only ~1% between 0.1 and 0.2 m, less than the action term's cost of a thrust of ~1 N).
 
 Field / visual survey: r = lambda_p r_p + lambda_stable r_stable + lambda_v r_v + lambda_w r_w + lambda_a r_a
 with r_p = r_psi (r_dist(b1) + lambda_q) + r_dist(b2) + r_dist(b3) exactly as the paper writes it.
@@ -50,7 +56,8 @@ Coeffs = wp.types.vector(length=NUM_COEFFS, dtype=wp.float32)
 
 # name -> (kind, ordered coefficient names); the order is the layout of the Coeffs vector
 _LAYOUT = {
-    "gaussian": ("lambda_p", "lambda_q", "lambda_v", "lambda_a", "p_scale"),
+    "gaussian": ("lambda_p", "lambda_q", "lambda_v", "lambda_a", "p_scale", "lambda_pw", "pw_scale",
+                 "lambda_pf", "pf_scale"),
     "survey": ("lambda_p", "lambda_q", "lambda_stable", "lambda_v", "lambda_w", "lambda_a",
                "b1", "b2", "b3", "a_psi", "gate", "stable_angle"),
 }
@@ -61,13 +68,17 @@ _SURVEY = {"lambda_p": 5.0, "lambda_q": 2.0, "lambda_stable": 1.0, "lambda_v": -
            "gate": 1.0,  # [m] heading gate applies beyond this distance
            "stable_angle": 0.5}  # [rad] roll/pitch width of r_stable
 
+# The paper's tank sets have no extra (wide, fine) position Gaussians: lambda_pw = lambda_pf = 0.
+_NO_WIDE = {"lambda_pw": 0.0, "pw_scale": 3.0, "lambda_pf": 0.0, "pf_scale": 0.2}
+
 # The paper's coefficient sets.
 REWARDS: dict[str, tuple[str, dict[str, float]]] = {
     "conservative": ("gaussian", {"lambda_p": 0.20, "lambda_q": 0.50, "lambda_v": 0.05, "lambda_a": 0.20,
-                                  "p_scale": 1.0}),
-    "balanced": ("gaussian", {"lambda_p": 0.40, "lambda_q": 0.90, "lambda_v": 0.00, "lambda_a": 0.20, "p_scale": 1.0}),
+                                  "p_scale": 1.0, **_NO_WIDE}),
+    "balanced": ("gaussian", {"lambda_p": 0.40, "lambda_q": 0.90, "lambda_v": 0.00, "lambda_a": 0.20, "p_scale": 1.0,
+                              **_NO_WIDE}),
     "aggressive": ("gaussian", {"lambda_p": 0.20, "lambda_q": 1.00, "lambda_v": 0.00, "lambda_a": 0.08,
-                                "p_scale": 1.0}),
+                                "p_scale": 1.0, **_NO_WIDE}),
     "survey": ("survey", _SURVEY),
 }
 
@@ -115,7 +126,7 @@ def reward_spec(name: str, overrides: str | dict | None = None, **kw: float) -> 
         if k not in coeffs:
             raise InputError(f"reward '{name}' has no coefficient '{k}' (allowed: {', '.join(coeffs)})")
         coeffs[k] = float(v)
-    for k in ("p_scale", "b1", "b2", "b3", "a_psi", "stable_angle"):
+    for k in ("p_scale", "pw_scale", "pf_scale", "b1", "b2", "b3", "a_psi", "stable_angle"):
         if k in coeffs and coeffs[k] <= 0:
             raise InputError(f"reward coefficient '{k}' must be > 0, got {coeffs[k]}")
     return RewardSpec(name, kind, coeffs)
@@ -142,8 +153,10 @@ def orientation_error(q: wp.quat, q_goal: wp.quat):
 def gaussian_reward(p: wp.vec3, q: wp.quat, q_goal: wp.quat, v: wp.vec3, w: wp.vec3, a2: float, c: Coeffs):
     e_q = orientation_error(q, q_goal)
     ps = p / c[4]
+    pw = p / c[6]
+    pf = p / c[8]
     return (c[0] * wp.exp(-wp.dot(ps, ps)) + c[1] * wp.exp(-e_q * e_q) + c[2] * wp.exp(-wp.dot(v, v))
-            + c[3] * wp.exp(-a2))
+            + c[3] * wp.exp(-a2) + c[5] * wp.exp(-wp.dot(pw, pw)) + c[7] * wp.exp(-wp.dot(pf, pf)))
 
 
 @wp.func
@@ -252,7 +265,9 @@ def reward_numpy(spec: RewardSpec | str, p, q, q_goal, v, w, a) -> np.ndarray:
     if spec.kind == "gaussian":
         e_q = orientation_error_numpy(q, q_goal)
         return (c["lambda_p"] * np.exp(-((p / c["p_scale"]) ** 2).sum(-1)) + c["lambda_q"] * np.exp(-e_q ** 2)
-                + c["lambda_v"] * np.exp(-(v ** 2).sum(-1)) + c["lambda_a"] * np.exp(-a2))
+                + c["lambda_v"] * np.exp(-(v ** 2).sum(-1)) + c["lambda_a"] * np.exp(-a2)
+                + c["lambda_pw"] * np.exp(-((p / c["pw_scale"]) ** 2).sum(-1))
+                + c["lambda_pf"] * np.exp(-((p / c["pf_scale"]) ** 2).sum(-1)))
     d = np.linalg.norm(p, axis=-1)
     roll, pitch, yaw = roll_pitch_yaw_numpy(q)
     bearing = np.arctan2(-p[..., 1], -p[..., 0])

@@ -45,6 +45,7 @@ class TrainConfig:
     model: str | None = None  # model file (TOML); overrides drag
     reward: str = "balanced"  # conservative | balanced | aggressive | survey
     reward_overrides: str = ""  # "key=value,..." coefficient overrides (default: the paper's)
+    reward_scale: float = 1.0  # PPO sees reward_scale * reward (value targets of order 1; the policy optimum is unchanged)
     num_envs: int | None = None  # parallel worlds; default 10,000 on CUDA, 1024 on the CPU
     iterations: int = 300  # PPO iterations (each num_envs * num_steps_per_env samples)
     out: str = "runs/train"  # output folder
@@ -63,8 +64,16 @@ class TrainConfig:
     clip_param: float = 0.2
     entropy_coef: float = 0.0
     value_loss_coef: float = 1.0
+    use_clipped_value_loss: bool = True
     max_grad_norm: float = 1.0
     init_std: float = 1.0  # initial action std
+    # action-noise cap: from iteration fraction std_anneal_start on, the (learned) std is capped by a
+    # bound falling linearly from its value then to final_std at the last iteration (None: no cap).
+    # The policy is run deterministically (its mean) after training; the commands' dead band and
+    # quadratic thrust curve make a noisy policy behave differently from its mean, and a small final
+    # noise lets PPO tune the mean itself.
+    final_std: float | None = None
+    std_anneal_start: float = 0.5
     hidden_dims: tuple[int, ...] = (64, 64)  # actor and critic MLPs, ELU
     obs_normalization: bool = False  # isaac-auv-env: empirical_normalization=False
     check_for_nan: bool = True
@@ -102,7 +111,7 @@ def ppo_train_cfg(cfg: TrainConfig) -> dict:
             "num_learning_epochs": int(cfg.num_learning_epochs), "num_mini_batches": int(cfg.num_mini_batches),
             "learning_rate": float(cfg.learning_rate), "schedule": "adaptive", "desired_kl": float(cfg.desired_kl),
             "gamma": float(cfg.gamma), "lam": float(cfg.lam), "clip_param": float(cfg.clip_param),
-            "value_loss_coef": float(cfg.value_loss_coef), "use_clipped_value_loss": True,
+            "value_loss_coef": float(cfg.value_loss_coef), "use_clipped_value_loss": bool(cfg.use_clipped_value_loss),
             "entropy_coef": float(cfg.entropy_coef), "max_grad_norm": float(cfg.max_grad_norm),
             "optimizer": "adam", "normalize_advantage_per_mini_batch": False,
             "rnd_cfg": None, "symmetry_cfg": None,
@@ -242,6 +251,45 @@ def _install_progress(runner, history: list, verbose: bool, print_fn) -> None:
         logger.init_logging_writer = quiet_init
 
 
+def _std_parameter(runner):
+    dist = getattr(runner.alg.actor, "distribution", None)
+    for name in ("std_param", "log_std_param"):
+        if dist is not None and hasattr(dist, name):
+            return name, getattr(dist, name)
+    raise InputError("final_std needs the actor's GaussianDistribution (std_param or log_std_param)")
+
+
+def _install_std_cap(runner, cfg: TrainConfig) -> None:
+    """Cap the actor's std after each update (see TrainConfig.final_std)."""
+    import torch
+
+    name, param = _std_parameter(runner)
+    total = int(cfg.iterations)  # iterations of this learn() call; k counts them from 0
+    first = int(round(cfg.std_anneal_start * total))
+    last = total - 1
+    update = runner.alg.update
+    state = {"k": 0, "from": None}
+
+    def capped_update(*args, **kw):
+        out = update(*args, **kw)
+        k = state["k"]
+        state["k"] += 1
+        if k >= first:
+            with torch.no_grad():
+                std = param.exp() if name == "log_std_param" else param
+                if state["from"] is None:
+                    state["from"] = float(std.max())
+                frac = 1.0 if last <= first else min(1.0, (k - first + 1) / (last - first + 1))
+                cap = state["from"] + frac * (float(cfg.final_std) - state["from"])
+                if name == "log_std_param":
+                    param.clamp_(max=math.log(cap))
+                else:
+                    param.clamp_(max=cap)
+        return out
+
+    runner.alg.update = capped_update
+
+
 def _export(runner, out: Path) -> dict[str, Path]:
     """TorchScript and ONNX into ``out/exported``, each moved into place only when complete."""
     dest = out / "exported"
@@ -278,6 +326,7 @@ def train(cfg: TrainConfig, model=None, print_fn=print) -> TrainResult:
     model = model if model is not None else resolve_model(cfg.drag, cfg.model)
     n = int(cfg.num_envs or default_num_envs(device))
     env_cfg = PoseEnvConfig(num_envs=n, reward=cfg.reward, reward_overrides=cfg.reward_overrides,
+                            reward_scale=cfg.reward_scale,
                             dr_volume_frac=cfg.dr_volume_frac,
                             dr_cob_radius=cfg.dr_cob_radius, payload_mass=cfg.payload_mass,
                             seed=cfg.seed + 100_003 * rank)
@@ -304,6 +353,8 @@ def train(cfg: TrainConfig, model=None, print_fn=print) -> TrainResult:
         print_fn(f"resumed from {cfg.resume} at iteration {runner.current_learning_iteration}")
     history: list[dict] = []
     _install_progress(runner, history, cfg.verbose, print_fn)
+    if cfg.final_std is not None:
+        _install_std_cap(runner, cfg)
     print_fn(f"training {n} envs on {device}: drag {cfg.drag if cfg.model is None else cfg.model}, "
              f"reward {cfg.reward}, {cfg.iterations} iterations x {cfg.num_steps_per_env} steps -> {out}")
     interrupted = False
