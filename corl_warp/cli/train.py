@@ -1,6 +1,12 @@
 """``corl-warp train``: PPO training of the pose controller (rsl-rl).
 
     corl-warp train --drag box --reward balanced --envs 1024 --iterations 300 --out runs/box_balanced
+
+The defaults are the paper's PPO (5 epochs, 4 mini-batches, adaptive KL, lr 5e-4, gamma 0.99) and
+reward coefficients. The CPU main job (examples/train_sdm.py) adds, e.g.:
+
+    --reward-coeffs lambda_pw=1,pw_scale=3,lambda_pf=0.5,pf_scale=0.2 --obs-normalization
+    --init-std 0.5 --entropy-coef 0.005 --no-value-clip
 """
 
 from __future__ import annotations
@@ -21,6 +27,16 @@ def register(subparsers) -> None:
                    help="override reward coefficients, e.g. 'p_scale=3' (default: the paper's values)")
     p.add_argument("--obs-normalization", action="store_true",
                    help="empirical observation normalisation in actor and critic (default off, as isaac-auv-env)")
+    p.add_argument("--init-std", type=float, default=1.0, help="initial action std (default 1.0, as isaac-auv-env)")
+    p.add_argument("--final-std", type=float, default=None,
+                   help="cap the action std from --std-anneal-start of the run on, falling linearly to this at "
+                        "the last iteration (default: no cap)")
+    p.add_argument("--std-anneal-start", type=float, default=0.5,
+                   help="fraction of the iterations after which --final-std applies (default 0.5)")
+    p.add_argument("--entropy-coef", type=float, default=0.0, help="PPO entropy bonus (default 0.0)")
+    p.add_argument("--no-value-clip", action="store_true",
+                   help="unclipped value loss (default: PPO's clipped value loss, clip 0.2)")
+    p.add_argument("--hidden", type=int, nargs="+", default=[64, 64], help="actor and critic MLP widths (default 64 64)")
     p.add_argument("--envs", type=int, default=None, help="parallel worlds (default: 10000 on CUDA, 1024 on the CPU)")
     p.add_argument("--iterations", type=int, default=300, help="PPO iterations (default: 300)")
     p.add_argument("--steps-per-env", type=int, default=24, help="rollout steps per iteration (default: 24)")
@@ -55,7 +71,10 @@ def run(args) -> int:
     # SIGTERM (a scheduler's stop) saves a checkpoint as Ctrl-C does
     signal.signal(signal.SIGTERM, _interrupt)
     cfg = TrainConfig(drag=args.drag, model=args.model, reward=args.reward, reward_overrides=args.reward_coeffs,
-                      obs_normalization=args.obs_normalization, num_envs=args.envs,
+                      obs_normalization=args.obs_normalization, num_envs=args.envs, init_std=args.init_std,
+                      final_std=args.final_std, std_anneal_start=args.std_anneal_start,
+                      entropy_coef=args.entropy_coef, use_clipped_value_loss=not args.no_value_clip,
+                      hidden_dims=tuple(args.hidden),
                       iterations=args.iterations, out=args.out, resume=args.resume, seed=args.seed,
                       device=args.device, num_steps_per_env=args.steps_per_env, save_interval=args.save_interval,
                       dr_volume_frac=args.dr_volume, dr_cob_radius=args.dr_cob, payload_mass=args.payload,
