@@ -50,6 +50,9 @@ def register(subparsers) -> None:
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (1 is best on a shared machine)")
     p.add_argument("--no-export", action="store_true", help="skip the TorchScript/ONNX export")
     p.add_argument("--verbose", action="store_true", help="also print rsl-rl's full block per iteration")
+    p.add_argument("--view", action="store_true", help="stream a few training worlds live to a viser viewer (URL printed)")
+    p.add_argument("--view-port", type=int, default=8080, help="viewer port (0: any free port)")
+    p.add_argument("--view-worlds", type=int, default=4, help="worlds shown by --view")
     p.set_defaults(func=run)
 
 
@@ -78,7 +81,8 @@ def run(args) -> int:
                       iterations=args.iterations, out=args.out, resume=args.resume, seed=args.seed,
                       device=args.device, num_steps_per_env=args.steps_per_env, save_interval=args.save_interval,
                       dr_volume_frac=args.dr_volume, dr_cob_radius=args.dr_cob, payload_mass=args.payload,
-                      export=not args.no_export, verbose=args.verbose)
+                      export=not args.no_export, verbose=args.verbose, view=args.view, view_port=args.view_port,
+                      view_worlds=args.view_worlds)
     result = train(cfg)
     if result.history:
         h = result.history

@@ -83,6 +83,11 @@ class TrainConfig:
     payload_mass: float = 0.0  # [kg] payload at the stern during training
     export: bool = True  # TorchScript + ONNX at the end
     verbose: bool = False  # print rsl-rl's full block per iteration too
+    # live view (corl-warp train --view): stream a few worlds to a viser viewer while training
+    view: bool = False
+    view_port: int = 8080  # 0: any free port (the URL is printed)
+    view_worlds: int = 4  # how many worlds to show
+    view_every: int = 5  # [env steps] between frames
 
 
 @dataclass
@@ -352,6 +357,7 @@ def train(cfg: TrainConfig, model=None, print_fn=print) -> TrainResult:
         runner.current_learning_iteration += 1  # do not repeat (and overwrite) the loaded iteration
         print_fn(f"resumed from {cfg.resume} at iteration {runner.current_learning_iteration}")
     history: list[dict] = []
+    viewer = _attach_viewer(env, model, cfg, print_fn) if cfg.view and rank == 0 else None
     _install_progress(runner, history, cfg.verbose, print_fn)
     if cfg.final_std is not None:
         _install_std_cap(runner, cfg)
@@ -370,10 +376,35 @@ def train(cfg: TrainConfig, model=None, print_fn=print) -> TrainResult:
         if runner.logger.writer is not None:
             with contextlib.suppress(Exception):
                 runner.logger.writer.close()
+    if viewer is not None:
+        viewer.close()
     exported = _export(runner, out) if cfg.export and rank == 0 else {}
     if exported:
         print_fn(f"exported {', '.join(str(p) for p in exported.values())}")
     return TrainResult(out, checkpoint, history, exported, interrupted, time.time() - t_start)
+
+
+def _attach_viewer(env, model, cfg: TrainConfig, print_fn):
+    """Stream the first ``cfg.view_worlds`` worlds of the training env to a viser viewer every
+    ``cfg.view_every`` env steps (the env's step is wrapped; training itself is unchanged)."""
+    from ..viewer import VehicleViewer, stream_worlds
+
+    viewer = VehicleViewer(port=cfg.view_port, title="corl-warp train", verbose=False)
+    print_fn(f"live view of {min(cfg.view_worlds, env.num_envs)} training worlds: {viewer.url}")
+    worlds = list(range(min(cfg.view_worlds, env.num_envs)))
+    step = env.step
+    count = [0]
+
+    def step_and_show(actions):
+        out = step(actions)
+        count[0] += 1
+        if count[0] % max(1, cfg.view_every) == 0:
+            goals, _ = env.goal_poses()
+            stream_worlds(viewer, env.sim, worlds=worlds, goals=goals)
+        return out
+
+    env.step = step_and_show
+    return viewer
 
 
 def _obs_names():
