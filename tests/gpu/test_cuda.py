@@ -92,19 +92,9 @@ def test_surge_on_cuda_matches_the_cpu_trajectory(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def small_sdm(tmp_path_factory):
-    import torch
-
-    from corl_warp.cfd.sample import sample_wrench_table
-    from corl_warp.sdm.train import SDMTrainConfig, train_sdm
-
-    d = tmp_path_factory.mktemp("sdm")
-    model = model_from_effects(["hull_drag"])
-    sample_wrench_table(model, "linear", 4000, d / "L.csv", seed=0, device=DEV, progress=False)
-    sample_wrench_table(model, "angular", 4000, d / "A.csv", seed=1, device=DEV, progress=False)
-    torch.manual_seed(0)
-    train_sdm(d / "L.csv", d / "A.csv", d / "sdm.pt", SDMTrainConfig(hidden=(256, 256), epochs=3, progress=False))
-    return d / "sdm.pt"
+def small_sdm():
+    """The embedded reference SDM (3-1024-1024-6 x 2): the kernels the benchmarks use, compiled once."""
+    return Path(__file__).resolve().parents[2] / "assets" / "data" / "reference_sdm.pt"
 
 
 @pytest.mark.parametrize("mode, precision, tol", [("mlp", "fp32", 1e-4), ("mlp", "tf32", 2e-3), ("torch", "fp32", 1e-4)])
