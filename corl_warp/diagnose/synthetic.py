@@ -16,7 +16,7 @@ import numpy as np
 
 from ..kernels.drag import COUPLED_PAIRS
 
-__all__ = ["D", "C", "M_A", "COUPLED", "BASE", "HIDDEN", "CASES", "case_models", "hidden_effect_case"]
+__all__ = ["D", "C", "M_A", "COUPLED", "BASE", "HIDDEN", "CASES", "scaled", "case_models", "hidden_effect_case"]
 
 D = [20.0, 35.0, 65.0, 1.5, 3.0, 2.5]  # [N s/m, N m s/rad] linear drag
 C = [40.0, 70.0, 140.0, 1.0, 2.5, 3.0]  # [N s^2/m^2, N m s^2/rad^2] quadratic drag
@@ -52,26 +52,37 @@ HIDDEN = {
 CASES = (*HIDDEN, "none")
 
 
-def case_models(effect: str):
-    """(nominal, truth) HydroModels of a case (``effect`` in :data:`CASES`)."""
+def scaled(effect: str, scale: float) -> dict:
+    """The hidden effect's parameters with its size scaled (k_rev: its departure from 1)."""
+    out = {}
+    for k, v in HIDDEN[effect].items():
+        v = np.asarray(v, dtype=np.float64)
+        out[k] = (1.0 - (1.0 - v) * scale if effect == "thruster_asymmetry" else v * scale).tolist()
+    return out
+
+
+def case_models(effect: str, scale: float = 1.0):
+    """(nominal, truth) HydroModels of a case (``effect`` in :data:`CASES`); ``scale`` sizes the hidden effect
+    (for quadratic_drag and added_mass, the truth's coefficients)."""
     from ..model import model_from_effects
 
     if effect not in CASES:
         raise ValueError(f"unknown case '{effect}' (cases: {', '.join(CASES)})")
     if effect in ("quadratic_drag", "added_mass"):
-        return model_from_effects([e for e in BASE if e[0] != effect]), model_from_effects(BASE)
-    truth = BASE + ([(effect, HIDDEN[effect])] if effect != "none" else [])
+        truth = [(n, scaled(n, scale) if n == effect else v) for n, v in BASE]
+        return model_from_effects([e for e in BASE if e[0] != effect]), model_from_effects(truth)
+    truth = BASE + ([(effect, scaled(effect, scale))] if effect != "none" else [])
     return model_from_effects(BASE), model_from_effects(truth)
 
 
 def hidden_effect_case(effect: str, seed: int = 0, n_trials: int = 4, duration: float = 30.0, kind: str = "mixed",
-                       noise="realistic", device=None):
+                       noise="realistic", scale: float = 1.0, device=None):
     """(nominal, truth, trials): the case's models and its excitation trials (as
     :class:`~corl_warp.sysid.replay.Trial` objects, ready for :func:`~.logs.diagnose_logs`)."""
     from ..sysid.replay import load_trials
     from ..sysid.trials import excitation_trials
 
-    nominal, truth = case_models(effect)
+    nominal, truth = case_models(effect, scale)
     logs = excitation_trials(truth, n_trials=n_trials, duration=duration, kind=kind, seed=seed, noise=noise,
                              device=device)
     return nominal, truth, load_trials([logs["excitation"]], truth.vehicle.num_thrusters)
