@@ -34,6 +34,7 @@ import numpy as np
 from ..errors import InputError, SimulationDiverged
 from ..sysid.replay import AXES, WRENCH_AXES, Trial
 from .candidates import LINEAR, NUISANCE, PARAM, VOCABULARY
+from ._threads import single_threaded
 from .weak import WINDOW, WeakForm, attitude_noise, velocity_noise
 
 __all__ = ["ADD_BLOCKS", "AddResult", "split_blocks", "fit_effect", "heldout_errors", "add_effect", "resolve_effect"]
@@ -232,6 +233,7 @@ class AddResult:
         return "\n".join(lines)
 
 
+@single_threaded
 def add_effect(model, trials: Sequence[Trial], effect: str, diagnosis=None, *, refit: bool = True,
                window: float = WINDOW, horizon: float | None = 2.0, blocks: int = ADD_BLOCKS, device=None,
                noise: dict | None = None) -> AddResult:

@@ -29,6 +29,7 @@ from ..sysid.replay import AXES, WRENCH_AXES, Trial, load_trials
 from .candidates import NUISANCE, VOCABULARY, Group, build_groups
 from .null import NULL_REPLICATES, NullCalibration, apply_nuisance, calibrate
 from .select import FOLDS, Scorer, Selection, select_effects
+from ._threads import single_threaded
 from .weak import WINDOW, WeakForm, attitude_noise, perturb_states, velocity_noise
 from .where import MANOEUVRES, dependence, manoeuvres, per_group_rms
 
@@ -113,6 +114,7 @@ def _axis_dict(values, axes=WRENCH_AXES) -> dict:
     return {a: (None if v is None or not np.isfinite(v) else float(v)) for a, v in zip(axes, values)}
 
 
+@single_threaded
 def diagnose_logs(model, logs: Sequence | None = None, *, window: float = WINDOW, folds: int = FOLDS,
                   replicates: int = NULL_REPLICATES, seed: int = 0, horizon: float | None = HORIZON,
                   effects: Sequence[str] = VOCABULARY, device=None, max_gap: float = 1.0,

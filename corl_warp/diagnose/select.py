@@ -204,8 +204,29 @@ def _bounded(G: np.ndarray, b: np.ndarray, factor, lo: np.ndarray, hi: np.ndarra
         if not free.any():
             break
         rhs = b[free] - G[np.ix_(free, fixed)] @ x[fixed]
-        x[free] = _solve(G[np.ix_(free, free)], rhs)
+        x[free] = _solve_pd(G[np.ix_(free, free)], rhs)
     return x
+
+
+def _solve_pd(G: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """G x = b for a Gram matrix by Cholesky on the unit-diagonal scaling, with a tiny ridge (1e-10) for
+    nearly collinear columns; the pseudo-inverse when that fails. (Faster than :func:`_solve` in the
+    active-set loop.)"""
+    from scipy.linalg import LinAlgError, cho_factor, cho_solve
+
+    diag = np.diag(G).copy()
+    live = diag > 1e-24 * max(float(diag.max(initial=0.0)), 1e-300)
+    out = np.zeros(len(b))
+    if not live.any():
+        return out
+    d = np.sqrt(diag[live])
+    Gs = G[np.ix_(live, live)] / np.outer(d, d)
+    Gs[np.diag_indices_from(Gs)] += 1e-10
+    try:
+        out[live] = cho_solve(cho_factor(Gs, check_finite=False), b[live] / d, check_finite=False) / d
+    except LinAlgError:
+        return _solve(G, b)
+    return out
 
 
 def _solve(G: np.ndarray, b: np.ndarray, rcond: float = 1e-12) -> np.ndarray:

@@ -33,6 +33,7 @@ from ..sysid.replay import AXES, WRENCH_AXES
 from .candidates import NUISANCE, NEUTRAL, PARAM, Group, _labels
 from .null import MIN_FRACTION, NULL_SCALE
 from .select import FOLDS, Scorer, Selection, present_shares, round_one_scores, select_effects
+from ._threads import single_threaded
 from .where import binned_r2, dependence, per_group_rms
 
 __all__ = ["TABLE_CANDIDATES", "NOT_APPLICABLE", "PERMUTATIONS", "MIN_ROWS", "CLEAN_RELATIVE", "TableDiagnosis",
@@ -166,6 +167,7 @@ class TableDiagnosis:
         return "\n".join(lines)
 
 
+@single_threaded
 def diagnose_table(model, table, *, folds: int = FOLDS, permutations: int = PERMUTATIONS, seed: int = 0,
                    effects=TABLE_CANDIDATES, device=None) -> TableDiagnosis:
     """Diagnose ``model`` (HydroModel or model file) on a wrench table (path or DataFrame)."""
@@ -300,6 +302,7 @@ def _table_verdict(d: TableDiagnosis) -> tuple[str, str]:
                            f"error beyond chance: a shape outside the vocabulary")
 
 
+@single_threaded
 def add_effect_table(d: TableDiagnosis, effect: str, refit: bool = True):
     """Add (or refit) ``effect`` with the table's weighted least squares; returns (new model, report dict)."""
     from ..model import HydroModel
