@@ -39,6 +39,7 @@ __all__ = ["SDM", "make_mlp_tile_kernel", "bake_sdm", "TILE"]
 #: default tile sizes (worlds per block, K chunk, N chunk) on CUDA and on the CPU
 TILE = {"cuda": (32, 64, 64), "cpu": (16, 64, 64)}
 CUDA_BLOCK_DIM = 128
+BAKE_CHUNK = 32768  # grid points per torch batch when baking
 RANGE_TOL = 1e-6
 
 
@@ -204,14 +205,18 @@ def bake_sdm(folded, grid: int) -> tuple[np.ndarray, np.ndarray]:
     out = []
     for net in (folded.lin, folded.ang):
         axes = [np.linspace(net.lo[a], net.hi[a], grid) for a in range(3)]
-        pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-        h = torch.from_numpy(pts.astype(np.float32))
+        pts = torch.from_numpy(np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3).astype(np.float32))
+        layers = [(torch.from_numpy(w), torch.from_numpy(b)) for w, b in zip(net.weights_t, net.biases)]
+        values = np.empty((len(pts), 6), dtype=np.float32)
         with torch.inference_mode():
-            for k, (w, b) in enumerate(zip(net.weights_t, net.biases)):
-                h = h @ torch.from_numpy(w) + torch.from_numpy(b)
-                if k < len(net.weights_t) - 1:
-                    h = torch.relu(h)
-        out.append(h.numpy().astype(np.float32))
+            for a in range(0, len(pts), BAKE_CHUNK):  # bounded memory: (chunk, hidden) activations
+                h = pts[a:a + BAKE_CHUNK]
+                for k, (w, b) in enumerate(layers):
+                    h = torch.addmm(b, h, w)
+                    if k < len(layers) - 1:
+                        h = torch.relu(h)
+                values[a:a + BAKE_CHUNK] = h.numpy()
+        out.append(values)
     return out[0], out[1]
 
 
