@@ -177,3 +177,19 @@ def test_linear_fit_of_quadratic_drag_has_a_crossover(quadratic_fit):
             by_speed = sorted(trials, key=lambda f: abs(f.v0))
             assert np.mean([f.rmse for f in by_speed[-2:]]) > 1.3 * np.mean([f.rmse for f in by_speed[:2]])
     print("crossover speeds [m/s, rad/s] at", CROSS_TOL, "drag error:", ", ".join(report))
+
+
+def test_trial_id_names_the_excited_axis():
+    """A sway coast-down whose roll rate (rad/s) exceeds its sway speed (m/s) is still a sway trial
+    when its id says so ("v+0", as `corl-warp trials coastdown` names them)."""
+    import pandas as pd
+
+    from corl_warp.sysid.coastdown import detect_coast
+
+    n = 30
+    t = np.arange(n) * 0.02
+    df = pd.DataFrame({"trial": "v+0", "t": t, "x": 0.0, "y": 0.0, "z": 0.0, "qx": 0.0, "qy": 0.0, "qz": 0.0,
+                       "qw": 1.0, "u": 0.0, "v": 0.4 * np.exp(-t), "w": 0.0, "p": 0.6 * np.exp(-t), "q": 0.0,
+                       "r": 0.0, **{f"cmd{k}": 0.0 for k in range(6)}})
+    assert detect_coast(df).axis == 1
+    assert detect_coast(df.assign(trial="7")).axis == 3  # unnamed: the largest component

@@ -40,6 +40,8 @@ Axes or directions without trials raise :class:`~corl_warp.errors.InputError` un
 
 from __future__ import annotations
 
+import re
+
 import math
 import os
 from dataclasses import dataclass, field
@@ -186,6 +188,11 @@ def detect_coast(trial: pd.DataFrame, dead_band: float | Sequence[float] = 0.0, 
     ``dead_band`` a command magnitude (or one per command column) at or below which a
     thruster gives no thrust; ``min_samples`` the shortest coasting run accepted;
     ``min_speed`` [m/s or rad/s] the least excited speed at the start of coasting.
+
+    The excited axis is the one the trial id names when it starts with an axis and a sign
+    (``"v+0"``, ``"r-3"``, as ``corl-warp trials coastdown`` writes them); otherwise the
+    velocity component of largest magnitude at the start of coasting (m/s and rad/s compared
+    as plain numbers, which can pick a roll rate induced by a sway drive: name your trials).
     """
     from ..io.logs import command_columns
 
@@ -206,7 +213,8 @@ def detect_coast(trial: pd.DataFrame, dead_band: float | Sequence[float] = 0.0, 
     s, e = runs[-1]
     seg = trial.iloc[s:e]
     nu = seg[list(AXES)].to_numpy(dtype=np.float64)
-    axis = int(np.argmax(np.abs(nu[0])))
+    named = re.match(r"^([uvwpqr])[+-]", tid)
+    axis = AXES.index(named.group(1)) if named else int(np.argmax(np.abs(nu[0])))
     v0 = nu[0, axis]
     row = int(seg.index[0]) + 1 if pd.api.types.is_integer_dtype(seg.index) else s + 1
     if abs(v0) < min_speed:
