@@ -1,0 +1,181 @@
+"""Train the pose controller on the SDM model on the CPU in minutes, then evaluate it.
+
+    python examples/train_sdm.py [--out runs/train_sdm] [--iterations 600] [--envs 1024] [--seed 0]
+
+The project's main job on a CPU-only machine: PPO (rsl-rl) on the SDM model
+(``assets/models/sdm.toml``: buoyancy + the surrogate drag model ``assets/data/reference_sdm.pt``),
+then a deterministic evaluation of the trained policy on ``--episodes`` held-out episodes
+(``corl_warp.train.evaluate``: success = final position error <= 0.20 m and orientation error
+<= 25 deg held over the last 1 s of the 10 s episode). Writes, under ``--out``:
+
+- ``policy.pt``: the TorchScript policy (17 observations -> 6 thruster commands, normaliser inside);
+- ``model.toml``: the model it was trained and evaluated on;
+- ``eval.json``: the evaluation report (``success_rate`` in 0..1);
+- the TensorBoard logs (``events.out.tfevents.*``), checkpoints ``model_<it>.pt``, ``config.json``
+  and ``exported/`` (TorchScript + ONNX);
+
+and prints where they are. One progress line per PPO iteration.
+
+On the CPU the SDM runs in its ``baked`` mode: each of its two MLPs tabulated once on a 64^3
+grid over its training range and interpolated trilinearly - a faster evaluation of the same SDM
+(``mode = "baked"`` in the written ``model.toml``). On CUDA the fused MLP kernel is used.
+
+The settings (``CPU_SETTINGS`` below) keep the paper's PPO (5 learning epochs, 4 mini-batches,
+adaptive-KL schedule, initial learning rate 5e-4, gamma 0.99) and its balanced reward, and set
+what the paper leaves open for a small CPU budget (1024 worlds instead of 10,000):
+
+- reward shaping ON TOP of the paper's balanced reward (its four terms unchanged), two more
+  position Gaussians of the same form: a wide one, ``1.0 exp(-||p / 3 m||^2)`` (spawns are up to
+  5 m away, where the paper's exp(-||p||^2) is ~0 and gives no gradient), and a fine one,
+  ``0.5 exp(-||p / 0.2 m||^2)`` (the paper's term changes by ~1% between 0.1 and 0.2 m, less than
+  its action term charges for the ~1 N a policy needs to hold the goal against the SDM's small
+  residual force at rest; without it the policy settles ~0.19 m off, right at the tolerance);
+- empirical observation normalisation; initial action std 0.5 (commands are clipped to [-1, 1]);
+- a small entropy bonus (0.005) early, then the action std capped, falling linearly to 0.05 over
+  the second half of training (the policy is run deterministically, and the commands' dead band
+  and quadratic thrust curve make a noisy policy behave differently from its mean);
+- an unclipped value loss (with per-step rewards of order 1 and gamma = 0.99 the value targets
+  are ~100; PPO's clipped value loss moves them only 0.2 per iteration);
+- ``--iterations`` PPO iterations of 24 steps per world.
+
+The run is deterministic for a seed on one machine (torch single-threaded, Warp's seeded streams).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shutil
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_MODEL = REPO / "assets" / "models" / "sdm.toml"
+
+#: What the CPU main job trains with (see the module docstring); the PPO keys are the paper's.
+CPU_SETTINGS = dict(
+    reward="balanced",
+    reward_overrides="lambda_pw=1.0,pw_scale=3.0,lambda_pf=0.5,pf_scale=0.2",
+    obs_normalization=True,
+    init_std=0.5,
+    entropy_coef=0.005,
+    final_std=0.05,
+    std_anneal_start=0.5,
+    use_clipped_value_loss=False,
+    hidden_dims=(64, 64),
+    num_steps_per_env=24,
+    # the paper's PPO settings (also TrainConfig's defaults)
+    num_learning_epochs=5,
+    num_mini_batches=4,
+    learning_rate=5.0e-4,
+    desired_kl=0.01,
+    gamma=0.99,
+)
+DEFAULT_ITERATIONS = 600
+DEFAULT_ENVS = 1024
+
+
+def sdm_model(path: Path, device: str):
+    """The SDM model; on the CPU with its sdm effect switched to the baked grid (same SDM, faster)."""
+    from corl_warp.effects import make_effect
+    from corl_warp.errors import InputError
+    from corl_warp.model import HydroModel, load_model
+
+    try:
+        model = load_model(path)
+    except InputError as e:
+        raise SystemExit(f"error: {e}\n(the SDM weights come from scripts/make_reference_data.sh or "
+                         "`corl-warp sdm train`; --model FILE trains on another model)") from None
+    sdm = model.effect("sdm")
+    note = None
+    if sdm is not None and not device.startswith("cuda") and sdm.values.get("mode") != "baked":
+        values = dict(sdm.to_toml_values(), mode="baked")
+        effects = [make_effect("sdm", model.vehicle, values, where=str(path)) if e is sdm else e
+                   for e in model.effects]
+        model = HydroModel(model.vehicle, effects, model.path, model.description)
+        grid = int(values.get("grid", 64))
+        note = (f"SDM evaluated in baked mode (each MLP tabulated on a {grid}^3 grid over its training range, "
+                "trilinear): a faster evaluation of the same SDM")
+    return model, note
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description="Train the SDM pose controller with PPO on the CPU and evaluate it.",
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--out", default="runs/train_sdm", help="output folder")
+    ap.add_argument("--iterations", type=int, default=DEFAULT_ITERATIONS, help="PPO iterations")
+    ap.add_argument("--envs", type=int, default=DEFAULT_ENVS, help="parallel worlds")
+    ap.add_argument("--seed", type=int, default=0, help="seed of training (and of the evaluation stream)")
+    ap.add_argument("--episodes", type=int, default=100, help="held-out evaluation episodes")
+    ap.add_argument("--model", default=str(DEFAULT_MODEL), help="model file to train on (default: the SDM model)")
+    ap.add_argument("--device", default="cpu", help="cpu | cuda | cuda:<k>")
+    ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (1: deterministic, best on small VMs)")
+    args = ap.parse_args(argv)
+    t0 = time.time()
+
+    import torch
+    import warp as wp
+
+    from corl_warp.train.evaluate import EvalConfig, evaluate
+    from corl_warp.train.runner import TrainConfig, resolve_device, train
+
+    torch.set_num_threads(max(1, args.threads))
+    wp.config.quiet = True
+    device = resolve_device(args.device)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    model, note = sdm_model(Path(args.model), device)
+    model.save(out / "model.toml")
+    print(f"model: {args.model} ({', '.join(model.effect_names)}) -> {out / 'model.toml'}")
+    if note:
+        print(note)
+
+    cfg = TrainConfig(model=str(out / "model.toml"), num_envs=args.envs, iterations=args.iterations, out=str(out),
+                      seed=args.seed, device=device, save_interval=max(50, args.iterations), **CPU_SETTINGS)
+    result = train(cfg, model=model)
+    if result.interrupted or "jit" not in result.exported:
+        print("training interrupted; no evaluation", file=sys.stderr)
+        return 130
+    t_train = time.time()
+    policy = out / "policy.pt"
+    shutil.copyfile(result.exported["jit"], policy)
+
+    print(f"evaluating {policy} on {args.episodes} held-out episodes of {out / 'model.toml'} ...", flush=True)
+    report = evaluate(EvalConfig(policy=str(policy), model=str(out / "model.toml"), episodes=args.episodes,
+                                 seed=args.seed, out=str(out / "eval.json"), device=device))
+    t_end = time.time()
+    # the timings and settings of this run next to the report
+    report["train_sdm"] = {"iterations": args.iterations, "envs": args.envs, "seed": args.seed, "device": device,
+                           "sdm_mode_note": note, "settings": {k: list(v) if isinstance(v, tuple) else v
+                                                               for k, v in CPU_SETTINGS.items()},
+                           "seconds": {"train": round(t_train - t0, 1), "evaluate": round(t_end - t_train, 1),
+                                       "total": round(t_end - t0, 1)}}
+    from corl_warp.io.atomic import atomic_write_text
+
+    atomic_write_text(out / "eval.json", json.dumps(report, indent=2, default=_json_default) + "\n")
+
+    pos, ori = report["final_pos_err_m"], report["final_ori_err_deg"]
+    print(f"success rate {report['success_rate']:.0%} ({report['successes']}/{report['episodes']} held-out episodes; "
+          f"median final error {_fmt(pos['median'], '.3f')} m, {_fmt(ori['median'], '.1f')} deg)")
+    print(f"policy:      {policy}")
+    print(f"model:       {out / 'model.toml'}")
+    print(f"evaluation:  {out / 'eval.json'}")
+    print(f"tensorboard: tensorboard --logdir {out}")
+    print(f"total time {t_end - t0:.0f} s (training {t_train - t0:.0f} s, evaluation {t_end - t_train:.0f} s)")
+    return 0
+
+
+def _fmt(x, spec: str) -> str:
+    return "n/a" if x is None else format(x, spec)
+
+
+def _json_default(x):
+    if isinstance(x, float) and math.isnan(x):
+        return None
+    return str(x)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

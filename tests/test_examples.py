@@ -1,0 +1,75 @@
+"""The examples run end to end with tiny settings (the full runs are the project's main jobs)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SDM_WEIGHTS = REPO / "assets" / "data" / "reference_sdm.pt"
+
+
+def _run(args: list[str], timeout: float = 600) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.run([sys.executable, *args], cwd=REPO, env=env, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_train_sdm_tiny(tmp_path):
+    out = tmp_path / "run"
+    args = [str(REPO / "examples" / "train_sdm.py"), "--out", str(out), "--iterations", "2", "--envs", "64",
+            "--episodes", "4", "--seed", "3"]
+    if not SDM_WEIGHTS.is_file():  # the SDM weights are made by scripts/make_reference_data.sh
+        args += ["--model", str(REPO / "assets" / "models" / "hull_drag.toml")]
+    p = _run(args)
+    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
+    for name in ("policy.pt", "model.toml", "eval.json", "config.json"):
+        assert (out / name).is_file(), name
+    assert list(out.glob("events.out.tfevents.*")), "no TensorBoard log"
+    report = json.loads((out / "eval.json").read_text())
+    assert 0.0 <= report["success_rate"] <= 1.0
+    assert report["episodes"] == 4
+    assert report["train_sdm"]["iterations"] == 2
+    # one progress line per iteration, and the paths and the success rate at the end
+    assert p.stdout.count("| reward/step") == 2
+    for where in (out / "policy.pt", out / "model.toml", out / "eval.json"):
+        assert str(where) in p.stdout
+    assert "success rate" in p.stdout
+    if SDM_WEIGHTS.is_file():  # on the CPU the SDM runs baked, and the example says so
+        assert 'mode = "baked"' in (out / "model.toml").read_text()
+        assert "a faster evaluation of the same SDM" in p.stdout
+
+
+def test_train_sdm_missing_model(tmp_path):
+    p = _run([str(REPO / "examples" / "train_sdm.py"), "--out", str(tmp_path / "x"), "--model",
+              str(tmp_path / "nope.toml"), "--iterations", "1"], timeout=120)
+    assert p.returncode != 0
+    assert "nope.toml" in p.stderr
+
+
+@pytest.mark.slow
+def test_train_sdm_deterministic(tmp_path):
+    """Same seed, same policy outputs and report (a few iterations; run with -m slow)."""
+    import torch
+
+    reports, outs = [], []
+    for k in range(2):
+        out = tmp_path / f"run{k}"
+        args = [str(REPO / "examples" / "train_sdm.py"), "--out", str(out), "--iterations", "3", "--envs", "64",
+                "--episodes", "8", "--seed", "5"]
+        if not SDM_WEIGHTS.is_file():
+            args += ["--model", str(REPO / "assets" / "models" / "hull_drag.toml")]
+        p = _run(args)
+        assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
+        reports.append(json.loads((out / "eval.json").read_text()))
+        outs.append(out)
+    for key in ("success_rate", "final_pos_err_m", "final_ori_err_deg", "control_effort_s"):
+        assert reports[0][key] == reports[1][key], key
+    x = torch.linspace(-1, 1, 17 * 5).reshape(5, 17)
+    a = [torch.jit.load(str(o / "policy.pt"))(x) for o in outs]
+    assert torch.equal(a[0], a[1])
