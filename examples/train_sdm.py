@@ -1,6 +1,6 @@
 """Train the pose controller on the SDM model on the CPU in minutes, then evaluate it.
 
-    python examples/train_sdm.py [--out runs/train_sdm] [--iterations 600] [--envs 1024] [--seed 0]
+    python examples/train_sdm.py [--out runs/train_sdm] [--iterations 1200] [--envs 1024] [--seed 0]
 
 The project's main job on a CPU-only machine: PPO (rsl-rl) on the SDM model
 (``assets/models/sdm.toml``: buoyancy + the surrogate drag model ``assets/data/reference_sdm.pt``),
@@ -73,7 +73,7 @@ CPU_SETTINGS = dict(
     desired_kl=0.01,
     gamma=0.99,
 )
-DEFAULT_ITERATIONS = 600
+DEFAULT_ITERATIONS = 1200
 DEFAULT_ENVS = 1024
 
 
