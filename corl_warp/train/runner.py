@@ -74,11 +74,6 @@ class TrainConfig:
     # noise lets PPO tune the mean itself.
     final_std: float | None = None
     std_anneal_start: float = 0.5
-    # spawn-distance curriculum: the spawn ball's radius grows linearly from spawn_radius_start to
-    # spawn_radius over the first curriculum_frac of the iterations (None: spawn_radius throughout)
-    spawn_radius: float = 5.0  # [m] the paper's 5 m
-    spawn_radius_start: float | None = None
-    curriculum_frac: float = 0.3
     hidden_dims: tuple[int, ...] = (64, 64)  # actor and critic MLPs, ELU
     obs_normalization: bool = False  # isaac-auv-env: empirical_normalization=False
     check_for_nan: bool = True
@@ -269,25 +264,6 @@ def _std_parameter(runner):
     raise InputError("final_std needs the actor's GaussianDistribution (std_param or log_std_param)")
 
 
-def _install_curriculum(runner, env, cfg: TrainConfig) -> None:
-    """Grow the spawn radius after each update (see TrainConfig.spawn_radius_start)."""
-    total = int(cfg.iterations)
-    span = max(1, int(round(cfg.curriculum_frac * total)))
-    r0, r1 = float(cfg.spawn_radius_start), float(cfg.spawn_radius)
-    env.config.spawn_radius = r0
-    env.reset()  # the first episodes from the small ball too (learn() reads the observations afresh)
-    update = runner.alg.update
-    state = {"k": 0}
-
-    def update_then_grow(*args, **kw):
-        out = update(*args, **kw)
-        state["k"] += 1
-        env.config.spawn_radius = r0 + min(1.0, state["k"] / span) * (r1 - r0)
-        return out
-
-    runner.alg.update = update_then_grow
-
-
 def _install_std_cap(runner, cfg: TrainConfig) -> None:
     """Cap the actor's std after each update (see TrainConfig.final_std)."""
     import torch
@@ -355,7 +331,7 @@ def train(cfg: TrainConfig, model=None, print_fn=print) -> TrainResult:
     model = model if model is not None else resolve_model(cfg.drag, cfg.model)
     n = int(cfg.num_envs or default_num_envs(device))
     env_cfg = PoseEnvConfig(num_envs=n, reward=cfg.reward, reward_overrides=cfg.reward_overrides,
-                            reward_scale=cfg.reward_scale, spawn_radius=cfg.spawn_radius,
+                            reward_scale=cfg.reward_scale,
                             dr_volume_frac=cfg.dr_volume_frac,
                             dr_cob_radius=cfg.dr_cob_radius, payload_mass=cfg.payload_mass,
                             seed=cfg.seed + 100_003 * rank)
@@ -385,8 +361,6 @@ def train(cfg: TrainConfig, model=None, print_fn=print) -> TrainResult:
     _install_progress(runner, history, cfg.verbose, print_fn)
     if cfg.final_std is not None:
         _install_std_cap(runner, cfg)
-    if cfg.spawn_radius_start is not None:
-        _install_curriculum(runner, env, cfg)
     print_fn(f"training {n} envs on {device}: drag {cfg.drag if cfg.model is None else cfg.model}, "
              f"reward {cfg.reward}, {cfg.iterations} iterations x {cfg.num_steps_per_env} steps -> {out}")
     interrupted = False
