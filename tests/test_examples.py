@@ -52,9 +52,8 @@ def test_train_sdm_missing_model(tmp_path):
     assert "nope.toml" in p.stderr
 
 
-@pytest.mark.slow
 def test_train_sdm_deterministic(tmp_path):
-    """Same seed, same policy outputs and report (a few iterations; run with -m slow)."""
+    """Same seed, same policy outputs and report (a few iterations)."""
     import torch
 
     reports, outs = [], []
