@@ -74,6 +74,7 @@ class TrainConfig:
     # noise lets PPO tune the mean itself.
     final_std: float | None = None
     std_anneal_start: float = 0.5
+    std_anneal_end: float = 1.0  # the cap reaches final_std at this fraction of the iterations, then stays
     hidden_dims: tuple[int, ...] = (64, 64)  # actor and critic MLPs, ELU
     obs_normalization: bool = False  # isaac-auv-env: empirical_normalization=False
     check_for_nan: bool = True
@@ -271,7 +272,7 @@ def _install_std_cap(runner, cfg: TrainConfig) -> None:
     name, param = _std_parameter(runner)
     total = int(cfg.iterations)  # iterations of this learn() call; k counts them from 0
     first = int(round(cfg.std_anneal_start * total))
-    last = total - 1
+    last = max(first, min(total, int(round(cfg.std_anneal_end * total))) - 1)
     update = runner.alg.update
     state = {"k": 0, "from": None}
 
@@ -326,9 +327,11 @@ def train(cfg: TrainConfig, model=None, print_fn=print) -> TrainResult:
     rank, local_rank = int(os.getenv("RANK", "0")), int(os.getenv("LOCAL_RANK", "0"))
     distributed = int(os.getenv("WORLD_SIZE", "1")) > 1
     device = resolve_device(cfg.device if cfg.device or not distributed else f"cuda:{local_rank}")
+    model = model if model is not None else resolve_model(cfg.drag, cfg.model)
+    # seeded after the model is loaded (an SDM's torch module draws from torch's generator while it is
+    # built), so a run does not depend on whether its model was loaded here or by the caller
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed % (2 ** 32))
-    model = model if model is not None else resolve_model(cfg.drag, cfg.model)
     n = int(cfg.num_envs or default_num_envs(device))
     env_cfg = PoseEnvConfig(num_envs=n, reward=cfg.reward, reward_overrides=cfg.reward_overrides,
                             reward_scale=cfg.reward_scale,
