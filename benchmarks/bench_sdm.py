@@ -34,6 +34,10 @@ def main() -> None:
     ap.add_argument("--worlds", type=int, nargs="+", default=[1024, 4096])
     ap.add_argument("--weights", default=str(ROOT / "assets/data/reference_sdm.pt"))
     ap.add_argument("--repeat", type=int, default=10)
+    ap.add_argument("--tiles", nargs="*", default=[], metavar="TB,TK,TN,BLOCK",
+                    help="extra CUDA tile configurations of the fused kernel to time (worlds per block, K chunk, "
+                         "N chunk, threads per block), each in fp32 and in --tile-precisions")
+    ap.add_argument("--tile-precisions", nargs="*", default=["fp32"], choices=("fp32", "tf32"))
     args = ap.parse_args()
 
     import torch
@@ -42,6 +46,7 @@ def main() -> None:
     wp.config.log_level = wp.LOG_WARNING
     setup_threads(args.device)
     from corl_warp import Simulator, model_from_effects
+    from corl_warp.kernels import sdm as sdm_kernels
     from corl_warp.simulator import identity_states
 
     dev = wp.get_device(args.device)
@@ -51,19 +56,39 @@ def main() -> None:
     for n in args.worlds:
         rng = np.random.default_rng(0)
         nu = np.concatenate([rng.uniform(-1, 1, (n, 3)), rng.uniform(-1.5, 1.5, (n, 3))], 1).astype(np.float32)
-        paths = [("warp_fused", "mlp", "fp32"), ("warp_fused", "mlp", "tf32"), ("warp_baked", "baked", "fp32")]
-        if dev.is_cpu:
-            paths = [("warp_fused", "mlp", "fp32"), ("warp_baked", "baked", "fp32")] if n <= 4096 else \
-                [("warp_baked", "baked", "fp32")]
+        default_tile = (*sdm_kernels.TILE["cuda"], sdm_kernels.CUDA_BLOCK_DIM)
+        paths = [("warp_fused", "mlp", "fp32", default_tile), ("warp_fused", "mlp", "tf32", default_tile),
+                 ("warp_baked", "baked", "fp32", None)]
+        if dev.is_cuda:
+            for spec in args.tiles:
+                tile = tuple(int(v) for v in spec.split(","))
+                paths += [("warp_fused", "mlp", prec, tile) for prec in args.tile_precisions]
+        else:
+            paths = [("warp_fused", "mlp", "fp32", None), ("warp_baked", "baked", "fp32", None)] if n <= 4096 else \
+                [("warp_baked", "baked", "fp32", None)]
         folded = None
-        for name, mode, prec in paths:
-            m = model_from_effects([("sdm", {"weights": args.weights, "mode": mode, "precision": prec})])
-            sim = Simulator(m, num_worlds=n, device=args.device, check_every=0)
-            sim.set_states(identity_states(n, nu))
-            eff = m.effect("sdm")
-            folded = eff.folded
-            t = timed(lambda: eff.apply(sim, sim.state_0), args.device, args.repeat)
-            rows.append({"path": name, "precision": prec, "worlds": n, "ms": 1e3 * t})
+        outputs = {}
+        for name, mode, prec, tile in paths:
+            if tile is not None:
+                sdm_kernels.TILE["cuda"], sdm_kernels.CUDA_BLOCK_DIM = tile[:3], tile[3]
+            try:
+                m = model_from_effects([("sdm", {"weights": args.weights, "mode": mode, "precision": prec})])
+                sim = Simulator(m, num_worlds=n, device=args.device, check_every=0)
+                sim.set_states(identity_states(n, nu))
+                eff = m.effect("sdm")
+                folded = eff.folded
+                t = timed(lambda: eff.apply(sim, sim.state_0), args.device, args.repeat)
+            except Exception as e:  # a tile configuration that does not fit (shared memory) and the like
+                print(f"{name} {prec} tile {tile}: failed ({type(e).__name__}: {str(e)[:200]})", flush=True)
+                continue
+            finally:
+                sdm_kernels.TILE["cuda"], sdm_kernels.CUDA_BLOCK_DIM = default_tile[:3], default_tile[3]
+            row = {"path": name, "precision": prec, "worlds": n, "ms": 1e3 * t}
+            if mode == "mlp" and dev.is_cuda:
+                row["tile"] = list(tile)
+            outputs[len(rows)] = sim.wrench(thrusters=False) if mode == "mlp" else None
+            rows.append(row)
+            print(f"  {name} {prec} {row.get('tile', '')} {n} worlds: {row['ms']:.3f} ms", flush=True)
         # torch: the same two nets, batched (cuBLAS on CUDA, MKL/OpenBLAS on the CPU)
         x = torch.from_numpy(nu).to(tdev)
         for prec in (["fp32", "tf32", "bf16"] if dev.is_cuda else ["fp32"]):
@@ -88,6 +113,12 @@ def main() -> None:
             t = timed(fwd, args.device, args.repeat)
             torch.backends.cuda.matmul.allow_tf32 = False
             rows.append({"path": "torch", "precision": prec, "worlds": n, "ms": 1e3 * t})
+        # accuracy of each fused path against the fp32 fused default (the tests bound that one against torch fp64)
+        ref_out = outputs.get(next((i for i, r in enumerate(rows) if r["worlds"] == n and r["path"] == "warp_fused"
+                                    and r["precision"] == "fp32"), -1))
+        for i, o in outputs.items():
+            if o is not None and ref_out is not None:
+                rows[i]["max_rel_diff_vs_fused_fp32"] = float(np.abs(o - ref_out).max() / np.abs(ref_out).max())
         fl = flops_per_world(folded) * n
         for r in rows:
             if r["worlds"] == n:
@@ -95,11 +126,15 @@ def main() -> None:
                 if peak and r["tflops"]:
                     r["fraction_of_peak"] = r["tflops"] * 1e12 / peak[r["precision"]]
                 r["ns_per_world"] = r["ms"] * 1e6 / n
-    print(f"{'path':11s} {'prec':5s} {'worlds':>8s} {'ms':>9s} {'ns/world':>9s} {'TFLOP/s':>8s} {'of peak':>8s}")
+    print(f"{'path':11s} {'prec':5s} {'tile':>15s} {'worlds':>8s} {'ms':>9s} {'ns/world':>9s} {'TFLOP/s':>8s} "
+          f"{'of peak':>8s} {'rel diff':>9s}")
     for r in rows:
         tf = f"{r['tflops']:8.2f}" if r.get("tflops") else "       -"
         fr = f"{100 * r['fraction_of_peak']:7.1f}%" if r.get("fraction_of_peak") else "       -"
-        print(f"{r['path']:11s} {r['precision']:5s} {r['worlds']:8d} {r['ms']:9.3f} {r['ns_per_world']:9.1f} {tf} {fr}")
+        rd = f"{r['max_rel_diff_vs_fused_fp32']:9.1e}" if "max_rel_diff_vs_fused_fp32" in r else "        -"
+        tile = ",".join(map(str, r["tile"])) if "tile" in r else "-"
+        print(f"{r['path']:11s} {r['precision']:5s} {tile:>15s} {r['worlds']:8d} {r['ms']:9.3f} {r['ns_per_world']:9.1f} "
+              f"{tf} {fr} {rd}")
     path = save("bench_sdm", {"env": environment(args.device), "settings": vars(args), "results": rows})
     print(f"wrote {path}")
 

@@ -403,3 +403,25 @@ def test_std_cap_schedule(model, tmp_path):
     torch.testing.assert_close(std_param, torch.full_like(std_param, 0.1))
     saved = json.loads((tmp_path / "run" / "config.json").read_text())
     assert saved["rsl_rl"]["algorithm"]["use_clipped_value_loss"] is False
+
+
+def test_on_iteration_stops_training_and_in_memory_policy_matches_export(model, tmp_path):
+    """on_iteration returning True ends training there (checkpoint + export), as bench_train uses it."""
+    from corl_warp.train.runner import TrainConfig, train
+
+    seen, policies = [], []
+
+    def hook(runner, rec):
+        seen.append(rec["it"])
+        policies.append(runner.alg.get_policy().as_jit().eval())
+        return rec["it"] == 2
+
+    cfg = TrainConfig(num_envs=32, iterations=10, num_steps_per_env=4, out=str(tmp_path / "run"), device="cpu",
+                      obs_normalization=True)
+    res = train(cfg, model=model, print_fn=lambda *a, **k: None, on_iteration=hook)
+    assert seen == [0, 1, 2] and len(res.history) == 3 and not res.interrupted
+    assert res.checkpoint.name == "model_2.pt" and res.checkpoint.is_file()
+    exported = torch.jit.load(str(res.exported["jit"]))
+    obs = torch.randn(8, 17, generator=torch.Generator().manual_seed(3))
+    with torch.inference_mode():
+        torch.testing.assert_close(policies[-1](obs), exported(obs))

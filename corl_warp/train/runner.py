@@ -204,8 +204,15 @@ def _fmt_eta(seconds: float) -> str:
     return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
 
 
-def _install_progress(runner, history: list, verbose: bool, print_fn) -> None:
-    """Replace rsl-rl's per-iteration block by one line (and keep the figures in ``history``)."""
+class _StopTraining(Exception):
+    """Raised from the per-iteration hook when the ``on_iteration`` callback asks to stop."""
+
+
+def _install_progress(runner, history: list, verbose: bool, print_fn, on_iteration=None) -> None:
+    """Replace rsl-rl's per-iteration block by one line (and keep the figures in ``history``).
+
+    ``on_iteration(runner, record)`` is called after each iteration; a true return value ends training
+    there (the policy is saved and exported as at the end of a full run)."""
     logger = runner.logger
     original = logger.log
     t0 = time.time()
@@ -245,6 +252,8 @@ def _install_progress(runner, history: list, verbose: bool, print_fn) -> None:
                  f"return {rec['mean_return']:.1f} | pos err {rec['pos_err']:.2f} m{ok} | "
                  f"{it_s:.2f} s/it ({rec['env_steps_per_s'] / 1e3:.0f}k env-steps/s) | lr {rec['learning_rate']:.1e} | "
                  f"eta {_fmt_eta(eta)}", flush=True)
+        if on_iteration is not None and on_iteration(runner, rec):
+            raise _StopTraining
 
     logger.log = log
     if not verbose:
@@ -316,8 +325,11 @@ def _export(runner, out: Path) -> dict[str, Path]:
     return files
 
 
-def train(cfg: TrainConfig, model=None, print_fn=print) -> TrainResult:
-    """Train a pose policy. ``model`` (a HydroModel) overrides ``cfg.drag``/``cfg.model``."""
+def train(cfg: TrainConfig, model=None, print_fn=print, on_iteration=None) -> TrainResult:
+    """Train a pose policy. ``model`` (a HydroModel) overrides ``cfg.drag``/``cfg.model``.
+
+    ``on_iteration(runner, record)``, if given, runs after every iteration (``record`` is the
+    iteration's entry of ``TrainResult.history``); returning True stops training early."""
     import torch
 
     from .env import AUVPoseEnv, PoseEnvConfig
@@ -361,7 +373,7 @@ def train(cfg: TrainConfig, model=None, print_fn=print) -> TrainResult:
         print_fn(f"resumed from {cfg.resume} at iteration {runner.current_learning_iteration}")
     history: list[dict] = []
     viewer = _attach_viewer(env, model, cfg, print_fn) if cfg.view and rank == 0 else None
-    _install_progress(runner, history, cfg.verbose, print_fn)
+    _install_progress(runner, history, cfg.verbose, print_fn, on_iteration)
     if cfg.final_std is not None:
         _install_std_cap(runner, cfg)
     print_fn(f"training {n} envs on {device}: drag {cfg.drag if cfg.model is None else cfg.model}, "
@@ -369,7 +381,14 @@ def train(cfg: TrainConfig, model=None, print_fn=print) -> TrainResult:
     interrupted = False
     checkpoint = None
     try:
-        runner.learn(num_learning_iterations=int(cfg.iterations), init_at_random_ep_len=True)
+        try:
+            runner.learn(num_learning_iterations=int(cfg.iterations), init_at_random_ep_len=True)
+        except _StopTraining:
+            runner.current_learning_iteration = history[-1]["it"]
+            runner.save(str(out / f"model_{runner.current_learning_iteration}.pt"))
+            if runner.logger.writer is not None:
+                runner.logger.stop_logging_writer()
+            print_fn(f"stopped by on_iteration after iteration {runner.current_learning_iteration + 1}")
         checkpoint = out / f"model_{runner.current_learning_iteration}.pt"
     except KeyboardInterrupt:
         interrupted = True

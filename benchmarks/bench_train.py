@@ -1,0 +1,135 @@
+"""Time to a policy with 90% success on the tank task, and a PPO iteration split into collection and update.
+
+Trains with the main job's settings (examples/train_sdm.py: SDM model, balanced reward plus its
+two position terms, observation normalisation, late std cap) at ``--envs`` worlds, and every
+``--eval-every`` iterations evaluates the current policy deterministically on ``--episodes``
+held-out episodes of the same model (the evaluation stream of ``corl-warp evaluate``, success =
+0.20 m and 25 deg held over the last 1 s). Training stops at the first evaluation at or above
+``--target``. The reported time to target counts training only (collection + update + setup),
+not the evaluations, which a user would not run that often.
+
+    python benchmarks/bench_train.py --device cuda:0 --envs 10000 --iterations 400
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import environment, save, setup_threads  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main_job_settings() -> dict:
+    """examples/train_sdm.py's settings (one definition of them)."""
+    spec = importlib.util.spec_from_file_location("train_sdm_example", ROOT / "examples" / "train_sdm.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.CPU_SETTINGS, mod.sdm_model
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--envs", type=int, default=1024)
+    ap.add_argument("--iterations", type=int, default=1200, help="planned iterations (sets the std-cap schedule)")
+    ap.add_argument("--eval-every", type=int, default=50)
+    ap.add_argument("--eval-from", type=int, default=0, help="first iteration to evaluate at")
+    ap.add_argument("--episodes", type=int, default=1000)
+    ap.add_argument("--target", type=float, default=0.9)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--sdm-mode", default="auto", choices=("auto", "mlp", "baked"),
+                    help="auto: the fused MLP on CUDA, the baked grid on the CPU (as the main job)")
+    ap.add_argument("--model", default=str(ROOT / "assets" / "models" / "sdm.toml"))
+    ap.add_argument("--out", default=None, help="training folder (default: a temporary one)")
+    args = ap.parse_args()
+
+    import torch
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING
+    setup_threads(args.device)
+    from corl_warp.effects import make_effect
+    from corl_warp.model import HydroModel, load_model
+    from corl_warp.train.evaluate import EvalConfig, evaluate
+    from corl_warp.train.runner import TrainConfig, resolve_device, train
+
+    settings, sdm_model = main_job_settings()
+    device = resolve_device(args.device)
+    if args.sdm_mode == "auto":
+        model, _ = sdm_model(Path(args.model), device)
+    else:
+        model = load_model(args.model)
+        sdm = model.effect("sdm")
+        values = dict(sdm.to_toml_values(), mode=args.sdm_mode)
+        model = HydroModel(model.vehicle, [make_effect("sdm", model.vehicle, values, where=args.model) if e is sdm
+                                           else e for e in model.effects], model.path, model.description)
+    mode = model.effect("sdm").resolved_mode(wp.get_device(device)) if model.effect("sdm") else None
+    out = Path(args.out or tempfile.mkdtemp(prefix="bench_train_"))
+    evals: list[dict] = []
+    clock = {"eval_s": 0.0, "t0": time.perf_counter(), "reached": None}
+
+    def on_iteration(runner, rec) -> bool:
+        it = rec["it"]
+        if it < args.eval_from or (it + 1) % args.eval_every:
+            return False
+        t = time.perf_counter()
+        policy = runner.alg.get_policy().as_jit().to(device).eval()
+        rep = evaluate(EvalConfig(policy="<in memory>", model="<in memory>", episodes=args.episodes,
+                                  seed=args.seed, device=device), model=model, policy=policy)
+        runner.alg.train_mode()
+        dt = time.perf_counter() - t
+        train_s = t - clock["t0"] - clock["eval_s"]
+        clock["eval_s"] += dt
+        evals.append({"iteration": it + 1, "train_s": train_s, "success_rate": rep["success_rate"],
+                      "median_pos_err_m": rep["final_pos_err_m"]["median"],
+                      "median_ori_err_deg": rep["final_ori_err_deg"]["median"], "eval_s": dt})
+        print(f"  eval at iteration {it + 1}: success {rep['success_rate']:.1%} of {args.episodes} "
+              f"(training time so far {train_s:.1f} s; evaluation took {dt:.1f} s)", flush=True)
+        if rep["success_rate"] >= args.target:
+            clock["reached"] = evals[-1]
+            return True
+        return False
+
+    cfg = TrainConfig(model=str(args.model), num_envs=args.envs, iterations=args.iterations, out=str(out),
+                      seed=args.seed, device=device, save_interval=max(50, args.iterations), export=False,
+                      **settings)
+    clock["t0"] = time.perf_counter()
+    result = train(cfg, model=model, on_iteration=on_iteration)
+    hist = result.history
+    skip = hist[2:] if len(hist) > 4 else hist  # the first iterations carry graph capture and warm-up
+    steps = cfg.num_steps_per_env * args.envs
+    summary = {
+        "envs": args.envs, "sdm_mode": mode, "iterations_run": len(hist),
+        "reached_target": clock["reached"] is not None, "target": args.target,
+        "time_to_target_s": clock["reached"]["train_s"] if clock["reached"] else None,
+        "iterations_to_target": clock["reached"]["iteration"] if clock["reached"] else None,
+        "collect_s_per_iteration_median": statistics.median(r["collect_s"] for r in skip),
+        "update_s_per_iteration_median": statistics.median(r["learn_s"] for r in skip),
+        "env_steps_per_s_collection_median": statistics.median(steps / r["collect_s"] for r in skip),
+        "samples_per_iteration": steps,
+    }
+    print(f"\n{'envs':>7s} {'mode':>6s} {'collect s/it':>12s} {'update s/it':>11s} {'env-steps/s':>12s} "
+          f"{'it to ' + format(args.target, '.0%'):>9s} {'time to target':>14s}")
+    ttt = f"{summary['time_to_target_s']:.1f} s" if summary["reached_target"] else "not reached"
+    itt = str(summary["iterations_to_target"]) if summary["reached_target"] else "-"
+    print(f"{args.envs:7d} {str(mode):>6s} {summary['collect_s_per_iteration_median']:12.4f} "
+          f"{summary['update_s_per_iteration_median']:11.4f} {summary['env_steps_per_s_collection_median']:12.3e} "
+          f"{itt:>9s} {ttt:>14s}")
+    payload = {"env": environment(device), "settings": {**vars(args), "main_job_settings": {
+        k: list(v) if isinstance(v, tuple) else v for k, v in settings.items()}},
+        "summary": summary, "evaluations": evals,
+        "history": [{k: r[k] for k in ("it", "collect_s", "learn_s", "success", "action_std")} for r in hist]}
+    path = save(f"bench_train-{args.envs}", payload)
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
