@@ -55,9 +55,13 @@ def timed(fn, device: str, repeat: int, warmup: int = 2) -> float:
     return samples[len(samples) // 2]
 
 
-def save(name: str, payload: dict) -> Path:
+def save(name: str, payload: dict, path: Path | None = None) -> Path:
+    """Write ``payload`` as JSON (atomically) to ``path``, or to a new time-stamped file in results/."""
+    from corl_warp.io.atomic import atomic_write_text
+
     RESULTS.mkdir(parents=True, exist_ok=True)
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    path = RESULTS / f"{name}-{payload['env']['device'].replace(':', '')}-{stamp}.json"
-    path.write_text(json.dumps(payload, indent=2))
+    if path is None:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        path = RESULTS / f"{name}-{payload['env']['device'].replace(':', '')}-{stamp}.json"
+    atomic_write_text(path, json.dumps(payload, indent=2))
     return path

@@ -48,6 +48,8 @@ def main() -> None:
     from corl_warp.simulator import identity_states
 
     rows = []
+    env = environment(args.device)
+    path = None  # rewritten after every row, so that a run stopped by a time limit keeps what it measured
     for drag in args.drag:
         for n in args.worlds:
             if drag == "sdm_mlp" and not wp.get_device(args.device).is_cuda and n > 4096:
@@ -86,7 +88,7 @@ def main() -> None:
             print(f"{drag:10s} {n:>9d}  {row['ms_per_step']:9.3f} ms/step  {row['env_steps_per_s']:12.3e} steps/s{extra}",
                   flush=True)
             del sim
-    path = save("bench_step", {"env": environment(args.device), "settings": vars(args), "results": rows})
+            path = save("bench_step", {"env": env, "settings": vars(args), "results": rows}, path)
     print(f"wrote {path}")
 
 
