@@ -34,9 +34,10 @@ def main() -> None:
     ap.add_argument("--worlds", type=int, nargs="+", default=[1024, 4096])
     ap.add_argument("--weights", default=str(ROOT / "assets/data/reference_sdm.pt"))
     ap.add_argument("--repeat", type=int, default=10)
-    ap.add_argument("--tiles", nargs="*", default=[], metavar="TB,TK,TN,BLOCK",
+    ap.add_argument("--tiles", nargs="*", default=[], metavar="TB,TK,TN,BLOCK[,HOLD]",
                     help="extra CUDA tile configurations of the fused kernel to time (worlds per block, K chunk, "
-                         "N chunk, threads per block), each in fp32 and in --tile-precisions")
+                         "N chunk, threads per block, and 1 to hold layer 1 in shared memory), in each of "
+                         "--tile-precisions")
     ap.add_argument("--tile-precisions", nargs="*", default=["fp32"], choices=("fp32", "tf32"))
     args = ap.parse_args()
 
@@ -56,12 +57,13 @@ def main() -> None:
     for n in args.worlds:
         rng = np.random.default_rng(0)
         nu = np.concatenate([rng.uniform(-1, 1, (n, 3)), rng.uniform(-1.5, 1.5, (n, 3))], 1).astype(np.float32)
-        default_tile = (*sdm_kernels.TILE["cuda"], sdm_kernels.CUDA_BLOCK_DIM)
+        default_tile = (*sdm_kernels.TILE["cuda"], sdm_kernels.CUDA_BLOCK_DIM, int(sdm_kernels.HOLD_LAYER1["cuda"]))
         paths = [("warp_fused", "mlp", "fp32", default_tile), ("warp_fused", "mlp", "tf32", default_tile),
                  ("warp_baked", "baked", "fp32", None)]
         if dev.is_cuda:
             for spec in args.tiles:
                 tile = tuple(int(v) for v in spec.split(","))
+                tile = tile + (0,) * (5 - len(tile))
                 paths += [("warp_fused", "mlp", prec, tile) for prec in args.tile_precisions]
         else:
             paths = [("warp_fused", "mlp", "fp32", None), ("warp_baked", "baked", "fp32", None)] if n <= 4096 else \
@@ -71,6 +73,7 @@ def main() -> None:
         for name, mode, prec, tile in paths:
             if tile is not None:
                 sdm_kernels.TILE["cuda"], sdm_kernels.CUDA_BLOCK_DIM = tile[:3], tile[3]
+                sdm_kernels.HOLD_LAYER1["cuda"] = bool(tile[4])
             try:
                 m = model_from_effects([("sdm", {"weights": args.weights, "mode": mode, "precision": prec})])
                 sim = Simulator(m, num_worlds=n, device=args.device, check_every=0)
@@ -83,6 +86,7 @@ def main() -> None:
                 continue
             finally:
                 sdm_kernels.TILE["cuda"], sdm_kernels.CUDA_BLOCK_DIM = default_tile[:3], default_tile[3]
+                sdm_kernels.HOLD_LAYER1["cuda"] = bool(default_tile[4])
             row = {"path": name, "precision": prec, "worlds": n, "ms": 1e3 * t}
             if mode == "mlp" and dev.is_cuda:
                 row["tile"] = list(tile)

@@ -2,7 +2,9 @@
 # The CUDA checks and GPU benchmarks (run on the GPU machine). Stages run in the order given, each
 # under its own time limit; the logs and the benchmarks' JSON end up in OUTDIR/results-<time>.tgz.
 #   usage: scripts/gpu_checks.sh OUTDIR STAGE...
-#   stages: tests | step | sdm | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM]]]
+#   stages: tests | step | sdm | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM[:SDM_MODE]]]] | weights
+#   (weights: the reference SDM with the full default recipe, 200 epochs, resumable; the file is
+#   copied to OUTDIR/reference_sdm.pt when done)
 set -uo pipefail
 dest=${1:?out dir}; shift
 out=/tmp/gpu_checks/$(date +%H%M%S)
@@ -16,11 +18,16 @@ for stage in "$@"; do
     tests) timeout 200 "$PY" -m pytest -q -s -rs tests/gpu -p no:cacheprovider 2>&1 | tee "$out/gpu_tests.log" ;;
     step) timeout 170 "$PY" benchmarks/bench_step.py --device cuda:0 --worlds 1000 10000 100000 1000000 --policy \
             2>&1 | tee "$out/bench_step.log" ;;
-    sdm) timeout 240 "$PY" benchmarks/bench_sdm.py --device cuda:0 --worlds 10000 100000 \
-            --tiles 64,64,64,256 64,32,128,256 128,32,64,256 2>&1 | tee "$out/bench_sdm.log" ;;
-    train:*) IFS=: read -r _ envs iters every from <<< "$stage"
-            timeout 540 "$PY" benchmarks/bench_train.py --device cuda:0 --envs "$envs" --iterations "${iters:-400}" \
-              --eval-every "${every:-20}" --eval-from "${from:-0}" --episodes 1000 2>&1 | tee "$out/bench_train_$envs.log" ;;
+    sdm) timeout 400 "$PY" benchmarks/bench_sdm.py --device cuda:0 --worlds 10000 100000 \
+            --tiles 32,64,64,128,1 16,64,64,128,1 --tile-precisions fp32 tf32 2>&1 | tee "$out/bench_sdm.log" ;;
+    train:*) IFS=: read -r _ envs iters every from mode <<< "$stage"
+            timeout 540 "$PY" benchmarks/bench_train.py --device cuda:0 --envs "$envs" --iterations "${iters:-1200}" \
+              --eval-every "${every:-25}" --eval-from "${from:-0}" --sdm-mode "${mode:-baked}" --episodes 1000 \
+              2>&1 | awk '/^it /{n++; if (n%50) next} {print}' | tee "$out/bench_train_$envs.log" ;;
+    weights) mkdir -p /tmp/ref
+            timeout 540 "$PY" -m corl_warp.cli --device cuda:0 sdm train --linear assets/data/linear.parquet \
+              --angular assets/data/angular.parquet --out /tmp/ref/reference_sdm.pt --no-progress 2>&1 | tail -30
+            [ -f /tmp/ref/reference_sdm.pt ] && cp /tmp/ref/reference_sdm.pt "$dest/" ;;
     *) echo "unknown stage $stage" ;;
   esac
 done

@@ -46,6 +46,20 @@ def test_sdm_paths_equal_torch_forward(sdm_file, rng, mode):
     assert np.abs(got - want).max() <= SDM_TOL * np.abs(want).max()
 
 
+def test_held_layer1_variant_equals_torch_forward(sdm_file, rng, monkeypatch):
+    """The fused kernel that holds layer 1 in shared memory (a CUDA tuning option) computes the same."""
+    from corl_warp.kernels import sdm as sdm_kernels
+
+    monkeypatch.setitem(sdm_kernels.HOLD_LAYER1, "cpu", True)
+    nu = in_range_velocities(rng, 40)
+    m = model_from_effects([("sdm", {"weights": str(sdm_file), "mode": "mlp"})])
+    sim = Simulator(m, num_worlds=40, device="cpu", check_every=0)
+    assert m.effect("sdm")._kernel.key.endswith("sdm_mlp_tile_held")
+    got = sim.hydro_wrench(nu)
+    want = torch_reference(sdm_file, nu)
+    assert np.abs(got - want).max() <= SDM_TOL * np.abs(want).max()
+
+
 def test_baked_sdm_is_close_inside_the_training_range(sdm_file, rng):
     nu = in_range_velocities(rng, 200)
     sim = Simulator(model_from_effects([("sdm", {"weights": str(sdm_file), "mode": "baked", "grid": 48})]),

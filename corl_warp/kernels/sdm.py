@@ -39,6 +39,9 @@ __all__ = ["SDM", "make_mlp_tile_kernel", "bake_sdm", "TILE"]
 #: default tile sizes (worlds per block, K chunk, N chunk) on CUDA and on the CPU
 TILE = {"cuda": (32, 64, 64), "cpu": (16, 64, 64)}
 CUDA_BLOCK_DIM = 128
+#: hold a block's whole first hidden layer (TB x H1 floats) in shared memory instead of recomputing
+#: its K chunks for every N chunk (needs opt-in shared memory beyond 48 KB on CUDA)
+HOLD_LAYER1 = {"cuda": False, "cpu": False}
 BAKE_CHUNK = 32768  # grid points per torch batch when baking
 RANGE_TOL = 1e-6
 
@@ -84,7 +87,7 @@ def sdm_apply_kernel(
 
 
 @functools.cache
-def make_mlp_tile_kernel(h1: int, h2: int, tb: int, tk: int, tn: int, tf32: bool):
+def make_mlp_tile_kernel(h1: int, h2: int, tb: int, tk: int, tn: int, tf32: bool, hold_layer1: bool = False):
     """Fused tile kernel for two 3 -> h1 -> h2 -> 6 ReLU MLPs, outputs summed (stacked weights:
     w1 (6, h1), b1 (2, h1), w2 (2 h1, h2), b2 (2, h2), w3 (2 h2, 6), b3 (1, 6) summed)."""
     if h1 % tk or h2 % tn:
@@ -92,6 +95,9 @@ def make_mlp_tile_kernel(h1: int, h2: int, tb: int, tk: int, tn: int, tf32: bool
     @wp.func
     def relu(a: float):
         return wp.max(a, 0.0)
+
+    if hold_layer1:
+        return _make_held_layer1_kernel(h1, h2, tb, tk, tn, tf32, relu)
 
     @wp.kernel(enable_backward=False, module="unique")
     def sdm_mlp_tile(
@@ -130,6 +136,47 @@ def make_mlp_tile_kernel(h1: int, h2: int, tb: int, tk: int, tn: int, tf32: bool
         wp.tile_store(y, out + wp.tile_broadcast(wp.tile_load(b3, shape=(1, 6)), shape=(tb, 6)), offset=(row, 0))
 
     return sdm_mlp_tile
+
+
+def _make_held_layer1_kernel(h1: int, h2: int, tb: int, tk: int, tn: int, tf32: bool, relu):
+    """The fused kernel with each net's first hidden layer computed once per block and held in
+    shared memory; layer 2 reads its K chunks as views of it."""
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def sdm_mlp_tile_held(
+        x: wp.array2d[float],
+        w1: wp.array2d[float],
+        b1: wp.array2d[float],
+        w2: wp.array2d[float],
+        b2: wp.array2d[float],
+        w3: wp.array2d[float],
+        b3: wp.array2d[float],
+        n_nets: int,
+        n_j: int,
+        n_k: int,
+        y: wp.array2d[float],
+    ):
+        row = wp.tid() * tb
+        out = wp.tile_zeros(shape=(tb, 6), dtype=float)
+        for n in range(n_nets):
+            xt = wp.tile_load(x, shape=(tb, 3), offset=(row, n * 3))
+            a = wp.tile_matmul(xt, wp.tile_load(w1, shape=(3, h1), offset=(n * 3, 0)))
+            a = wp.tile_map(relu, a + wp.tile_broadcast(wp.tile_load(b1, shape=(1, h1), offset=(n, 0)), shape=(tb, h1)))
+            for j in range(n_j):
+                acc = wp.tile_zeros(shape=(tb, tn), dtype=float)
+                for k in range(n_k):
+                    ak = wp.tile_view(a, offset=(0, k * tk), shape=(tb, tk))
+                    if wp.static(tf32):
+                        wp.tile_matmul(ak, wp.tile_load(w2, shape=(tk, tn), offset=(n * h1 + k * tk, j * tn)), acc,
+                                       precision="tf32")
+                    else:
+                        wp.tile_matmul(ak, wp.tile_load(w2, shape=(tk, tn), offset=(n * h1 + k * tk, j * tn)), acc)
+                hj = wp.tile_map(relu, acc + wp.tile_broadcast(wp.tile_load(b2, shape=(1, tn), offset=(n, j * tn)),
+                                                               shape=(tb, tn)))
+                wp.tile_matmul(hj, wp.tile_load(w3, shape=(tn, 6), offset=(n * h2 + j * tn, 0)), out)
+        wp.tile_store(y, out + wp.tile_broadcast(wp.tile_load(b3, shape=(1, 6)), shape=(tb, 6)), offset=(row, 0))
+
+    return sdm_mlp_tile_held
 
 
 @wp.func
@@ -303,7 +350,8 @@ class SDM(Effect):
             h1, h2 = f.lin.hidden
             tb, tk, tn = TILE["cuda" if dev.is_cuda else "cpu"]
             tk, tn = min(tk, h1), min(tn, h2)
-            self._kernel = make_mlp_tile_kernel(h1, h2, tb, tk, tn, self.values["precision"] == "tf32")
+            self._kernel = make_mlp_tile_kernel(h1, h2, tb, tk, tn, self.values["precision"] == "tf32",
+                                                HOLD_LAYER1["cuda" if dev.is_cuda else "cpu"])
             self._tb = tb
             self._loops = (2, h2 // tn, h1 // tk)
             arr = lambda a: wp.array(np.ascontiguousarray(a, dtype=np.float32), dtype=float, device=dev)  # noqa: E731
