@@ -54,7 +54,7 @@ def test_held_layer1_variant_equals_torch_forward(sdm_file, rng, monkeypatch):
     nu = in_range_velocities(rng, 40)
     m = model_from_effects([("sdm", {"weights": str(sdm_file), "mode": "mlp"})])
     sim = Simulator(m, num_worlds=40, device="cpu", check_every=0)
-    assert m.effect("sdm")._kernel.key.endswith("sdm_mlp_tile_held")
+    assert m.effect("sdm")._kernel is sdm_kernels.make_mlp_tile_kernel(64, 64, 16, 64, 64, False, True)
     got = sim.hydro_wrench(nu)
     want = torch_reference(sdm_file, nu)
     assert np.abs(got - want).max() <= SDM_TOL * np.abs(want).max()

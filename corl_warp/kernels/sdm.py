@@ -96,9 +96,6 @@ def make_mlp_tile_kernel(h1: int, h2: int, tb: int, tk: int, tn: int, tf32: bool
     def relu(a: float):
         return wp.max(a, 0.0)
 
-    if hold_layer1:
-        return _make_held_layer1_kernel(h1, h2, tb, tk, tn, tf32, relu)
-
     @wp.kernel(enable_backward=False, module="unique")
     def sdm_mlp_tile(
         x: wp.array2d[float],
@@ -119,12 +116,19 @@ def make_mlp_tile_kernel(h1: int, h2: int, tb: int, tk: int, tn: int, tf32: bool
         out = wp.tile_zeros(shape=(tb, 6), dtype=float)
         for n in range(n_nets):
             xt = wp.tile_load(x, shape=(tb, 3), offset=(row, n * 3))
+            if wp.static(hold_layer1):  # the whole first hidden layer, once, in shared memory
+                a1 = wp.tile_matmul(xt, wp.tile_load(w1, shape=(3, h1), offset=(n * 3, 0)))
+                a1 = wp.tile_map(relu, a1 + wp.tile_broadcast(wp.tile_load(b1, shape=(1, h1), offset=(n, 0)),
+                                                              shape=(tb, h1)))
             for j in range(n_j):
                 acc = wp.tile_zeros(shape=(tb, tn), dtype=float)
                 for k in range(n_k):
-                    a = wp.tile_matmul(xt, wp.tile_load(w1, shape=(3, tk), offset=(n * 3, k * tk)))
-                    a = wp.tile_map(relu, a + wp.tile_broadcast(wp.tile_load(b1, shape=(1, tk), offset=(n, k * tk)),
-                                                                shape=(tb, tk)))
+                    if wp.static(hold_layer1):
+                        a = wp.tile_view(a1, offset=(0, k * tk), shape=(tb, tk))
+                    else:  # recompute this K chunk of the first hidden layer (3 inputs: cheap)
+                        a = wp.tile_matmul(xt, wp.tile_load(w1, shape=(3, tk), offset=(n * 3, k * tk)))
+                        a = wp.tile_map(relu, a + wp.tile_broadcast(
+                            wp.tile_load(b1, shape=(1, tk), offset=(n, k * tk)), shape=(tb, tk)))
                     if wp.static(tf32):
                         wp.tile_matmul(a, wp.tile_load(w2, shape=(tk, tn), offset=(n * h1 + k * tk, j * tn)), acc,
                                        precision="tf32")
@@ -136,47 +140,6 @@ def make_mlp_tile_kernel(h1: int, h2: int, tb: int, tk: int, tn: int, tf32: bool
         wp.tile_store(y, out + wp.tile_broadcast(wp.tile_load(b3, shape=(1, 6)), shape=(tb, 6)), offset=(row, 0))
 
     return sdm_mlp_tile
-
-
-def _make_held_layer1_kernel(h1: int, h2: int, tb: int, tk: int, tn: int, tf32: bool, relu):
-    """The fused kernel with each net's first hidden layer computed once per block and held in
-    shared memory; layer 2 reads its K chunks as views of it."""
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def sdm_mlp_tile_held(
-        x: wp.array2d[float],
-        w1: wp.array2d[float],
-        b1: wp.array2d[float],
-        w2: wp.array2d[float],
-        b2: wp.array2d[float],
-        w3: wp.array2d[float],
-        b3: wp.array2d[float],
-        n_nets: int,
-        n_j: int,
-        n_k: int,
-        y: wp.array2d[float],
-    ):
-        row = wp.tid() * tb
-        out = wp.tile_zeros(shape=(tb, 6), dtype=float)
-        for n in range(n_nets):
-            xt = wp.tile_load(x, shape=(tb, 3), offset=(row, n * 3))
-            a = wp.tile_matmul(xt, wp.tile_load(w1, shape=(3, h1), offset=(n * 3, 0)))
-            a = wp.tile_map(relu, a + wp.tile_broadcast(wp.tile_load(b1, shape=(1, h1), offset=(n, 0)), shape=(tb, h1)))
-            for j in range(n_j):
-                acc = wp.tile_zeros(shape=(tb, tn), dtype=float)
-                for k in range(n_k):
-                    ak = wp.tile_view(a, offset=(0, k * tk), shape=(tb, tk))
-                    if wp.static(tf32):
-                        wp.tile_matmul(ak, wp.tile_load(w2, shape=(tk, tn), offset=(n * h1 + k * tk, j * tn)), acc,
-                                       precision="tf32")
-                    else:
-                        wp.tile_matmul(ak, wp.tile_load(w2, shape=(tk, tn), offset=(n * h1 + k * tk, j * tn)), acc)
-                hj = wp.tile_map(relu, acc + wp.tile_broadcast(wp.tile_load(b2, shape=(1, tn), offset=(n, j * tn)),
-                                                               shape=(tb, tn)))
-                wp.tile_matmul(hj, wp.tile_load(w3, shape=(tn, 6), offset=(n * h2 + j * tn, 0)), out)
-        wp.tile_store(y, out + wp.tile_broadcast(wp.tile_load(b3, shape=(1, 6)), shape=(tb, 6)), offset=(row, 0))
-
-    return sdm_mlp_tile_held
 
 
 @wp.func
