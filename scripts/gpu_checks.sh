@@ -5,6 +5,9 @@
 #   stages: tests | step | sdm | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM[:SDM_MODE]]]] | weights
 #   (weights: the reference SDM with the full default recipe, 200 epochs, resumable; the file is
 #   copied to OUTDIR/reference_sdm.pt when done)
+# Stage limits (s): tests 200 (about 170 cold: kernel compilation), step 120 + 150, sdm 400 (each
+# new tile configuration compiles for minutes), train 540, weights 540: keep one device call's
+# stages inside its 600 s.
 set -uo pipefail
 dest=${1:?out dir}; shift
 out=/tmp/gpu_checks/$(date +%H%M%S)
@@ -16,8 +19,10 @@ for stage in "$@"; do
   echo "=== $stage $(date +%T)"
   case $stage in
     tests) timeout 200 "$PY" -m pytest -q -s -rs tests/gpu -p no:cacheprovider 2>&1 | tee "$out/gpu_tests.log" ;;
-    step) timeout 170 "$PY" benchmarks/bench_step.py --device cuda:0 --worlds 1000 10000 100000 1000000 --policy \
-            2>&1 | tee "$out/bench_step.log" ;;
+    step) timeout 120 "$PY" benchmarks/bench_step.py --device cuda:0 --worlds 1000 10000 100000 1000000 --policy \
+            --drag box linear sdm_baked 2>&1 | tee "$out/bench_step.log"
+          timeout 150 "$PY" benchmarks/bench_step.py --device cuda:0 --worlds 1000 10000 100000 1000000 --policy \
+            --drag sdm_mlp --steps 5 --repeat 3 2>&1 | tee "$out/bench_step_mlp.log" ;;
     sdm) timeout 400 "$PY" benchmarks/bench_sdm.py --device cuda:0 --worlds 10000 100000 \
             --tiles 32,64,64,128,1 16,64,64,128,1 --tile-precisions fp32 tf32 2>&1 | tee "$out/bench_sdm.log" ;;
     train:*) IFS=: read -r _ envs iters every from mode <<< "$stage"
@@ -30,7 +35,9 @@ for stage in "$@"; do
             [ -f /tmp/ref/reference_sdm.pt ] && cp /tmp/ref/reference_sdm.pt "$dest/" ;;
     *) echo "unknown stage $stage" ;;
   esac
+  # bundle after every stage: a call stopped by its own time limit still returns what it finished
+  cp benchmarks/results/*cuda*.json "$out/" 2>/dev/null
+  tar -C "$out" -czf "$dest/results-$(basename "$out").tgz" .
 done
-cp benchmarks/results/*cuda*.json "$out/" 2>/dev/null
-tar -C "$out" -czf "$dest/results-$(basename "$out").tgz" . && ls -la "$dest"
+ls -la "$dest"
 exit 0
