@@ -122,7 +122,7 @@ def main(argv=None) -> int:
     from corl_warp.train.runner import TrainConfig, resolve_device, train
 
     torch.set_num_threads(max(1, args.threads))
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING
     device = resolve_device(args.device)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

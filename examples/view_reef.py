@@ -30,7 +30,7 @@ def main(argv=None) -> int:
     from corl_warp.viewer.live import LiveApp
     from corl_warp.simulator import Simulator
 
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING
     model = load_model(args.model) if args.model else model_from_effects(["buoyancy", "inertia_box"])
     sim = Simulator(model, 1, device="cpu")
     reef = read_scene("reef")

@@ -36,7 +36,7 @@ def run(args) -> int:
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING
     cfg = EvalConfig(policy=args.policy, model=args.model, episodes=args.episodes, seed=args.seed, out=args.out,
                      device=args.device, dr_volume_frac=args.dr_volume, dr_cob_radius=args.dr_cob,
                      payload_mass=args.payload)

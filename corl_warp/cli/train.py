@@ -70,7 +70,7 @@ def run(args) -> int:
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING
     # SIGTERM (a scheduler's stop) saves a checkpoint as Ctrl-C does
     signal.signal(signal.SIGTERM, _interrupt)
     cfg = TrainConfig(drag=args.drag, model=args.model, reward=args.reward, reward_overrides=args.reward_coeffs,

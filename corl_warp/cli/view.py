@@ -69,7 +69,7 @@ def run_view(args) -> int:
 
     from ..errors import InputError
 
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING
     _sigterm_stops()
     if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
         raise InputError(f"--duration must be a positive number of seconds, got {args.duration}")
