@@ -38,7 +38,7 @@ def main() -> None:
                     help="extra CUDA tile configurations of the fused kernel to time (worlds per block, K chunk, "
                          "N chunk, threads per block, and 1 to hold layer 1 in shared memory), in each of "
                          "--tile-precisions")
-    ap.add_argument("--tile-precisions", nargs="*", default=["fp32"], choices=("fp32", "tf32"))
+    ap.add_argument("--tile-precisions", nargs="*", default=["fp32"], choices=("fp32", "tf32", "bf16"))
     args = ap.parse_args()
 
     import torch
@@ -59,7 +59,7 @@ def main() -> None:
         nu = np.concatenate([rng.uniform(-1, 1, (n, 3)), rng.uniform(-1.5, 1.5, (n, 3))], 1).astype(np.float32)
         default_tile = (*sdm_kernels.TILE["cuda"], sdm_kernels.CUDA_BLOCK_DIM, int(sdm_kernels.HOLD_LAYER1["cuda"]))
         paths = [("warp_fused", "mlp", "fp32", default_tile), ("warp_fused", "mlp", "tf32", default_tile),
-                 ("warp_baked", "baked", "fp32", None)]
+                 ("warp_fused", "mlp", "bf16", default_tile), ("warp_baked", "baked", "fp32", None)]
         if dev.is_cuda:
             for spec in args.tiles:
                 tile = tuple(int(v) for v in spec.split(","))

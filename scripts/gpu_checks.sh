@@ -24,7 +24,7 @@ for stage in "$@"; do
           timeout 150 "$PY" benchmarks/bench_step.py --device cuda:0 --worlds 1000 10000 100000 1000000 --policy \
             --drag sdm_mlp --steps 5 --repeat 3 2>&1 | tee "$out/bench_step_mlp.log" ;;
     sdm) timeout 400 "$PY" benchmarks/bench_sdm.py --device cuda:0 --worlds 10000 100000 \
-            --tiles 32,64,64,128,1 16,64,64,128,1 --tile-precisions fp32 tf32 2>&1 | tee "$out/bench_sdm.log" ;;
+            --tiles 32,64,64,128,1 --tile-precisions fp32 tf32 2>&1 | tee "$out/bench_sdm.log" ;;
     train:*) IFS=: read -r _ envs iters every from mode <<< "$stage"
             timeout 540 "$PY" benchmarks/bench_train.py --device cuda:0 --envs "$envs" --iterations "${iters:-1200}" \
               --eval-every "${every:-25}" --eval-from "${from:-0}" --sdm-mode "${mode:-baked}" --episodes 1000 \

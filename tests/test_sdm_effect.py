@@ -54,10 +54,21 @@ def test_held_layer1_variant_equals_torch_forward(sdm_file, rng, monkeypatch):
     nu = in_range_velocities(rng, 40)
     m = model_from_effects([("sdm", {"weights": str(sdm_file), "mode": "mlp"})])
     sim = Simulator(m, num_worlds=40, device="cpu", check_every=0)
-    assert m.effect("sdm")._kernel is sdm_kernels.make_mlp_tile_kernel(64, 64, 16, 64, 64, False, True)
+    assert m.effect("sdm")._kernel is sdm_kernels.make_mlp_tile_kernel(64, 64, 16, 64, 64, "fp32", True)
     got = sim.hydro_wrench(nu)
     want = torch_reference(sdm_file, nu)
     assert np.abs(got - want).max() <= SDM_TOL * np.abs(want).max()
+
+
+def test_bf16_fused_kernel_is_close_to_torch(sdm_file, rng):
+    """precision = "bf16": layer-2 weights and activations in bfloat16, fp32 accumulation."""
+    nu = in_range_velocities(rng, 40)
+    sim = Simulator(model_from_effects([("sdm", {"weights": str(sdm_file), "mode": "mlp", "precision": "bf16"})]),
+                    num_worlds=40, device="cpu", check_every=0)
+    got = sim.hydro_wrench(nu)
+    want = torch_reference(sdm_file, nu)
+    err = np.abs(got - want).max() / np.abs(want).max()
+    assert 1e-6 < err < 5e-3  # rounded (not fp32-exact), yet close: 8-bit mantissas, fp32 sums
 
 
 def test_baked_sdm_is_close_inside_the_training_range(sdm_file, rng):

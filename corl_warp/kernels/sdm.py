@@ -8,7 +8,7 @@ Three evaluation paths, one result:
   and sums them. Layer 1 has only 3 inputs, so its activations are recomputed per K-chunk
   instead of held: shared memory holds (TB, TK) + (TK, TN) + (TB, TN) tiles only, and the
   weights stream from L2. ``precision = "tf32"`` uses TF32 tensor-core products with fp32
-  accumulation.
+  accumulation, ``"bf16"`` bfloat16 layer-2 weights and activations with fp32 accumulation.
 - ``torch`` (CPU default): the same network through torch on zero-copy views of the input and
   output buffers (faster than Warp's scalar CPU GEMM; shared/notes/newton-warp.md section 3).
   Not capturable in a CUDA graph.
@@ -42,6 +42,7 @@ CUDA_BLOCK_DIM = 128
 #: hold a block's whole first hidden layer (TB x H1 floats) in shared memory instead of recomputing
 #: its K chunks for every N chunk (needs opt-in shared memory beyond 48 KB on CUDA)
 HOLD_LAYER1 = {"cuda": False, "cpu": False}
+PRECISIONS = ("fp32", "tf32", "bf16")
 BAKE_CHUNK = 32768  # grid points per torch batch when baking
 RANGE_TOL = 1e-6
 
@@ -87,21 +88,30 @@ def sdm_apply_kernel(
 
 
 @functools.cache
-def make_mlp_tile_kernel(h1: int, h2: int, tb: int, tk: int, tn: int, tf32: bool, hold_layer1: bool = False):
+def make_mlp_tile_kernel(h1: int, h2: int, tb: int, tk: int, tn: int, precision: str = "fp32",
+                         hold_layer1: bool = False):
     """Fused tile kernel for two 3 -> h1 -> h2 -> 6 ReLU MLPs, outputs summed (stacked weights:
-    w1 (6, h1), b1 (2, h1), w2 (2 h1, h2), b2 (2, h2), w3 (2 h2, 6), b3 (1, 6) summed)."""
+    w1 (6, h1), b1 (2, h1), w2 (2 h1, h2), b2 (2, h2), w3 (2 h2, 6), b3 (1, 6) summed).
+
+    ``precision`` is that of the layer-2 products (the bulk of the work), always accumulated in
+    fp32: "fp32", "tf32" (tensor cores on CUDA), or "bf16" (w2 stored in bfloat16, activations
+    rounded to it)."""
     if h1 % tk or h2 % tn:
         raise InputError(f"SDM hidden sizes ({h1}, {h2}) must be multiples of the tile sizes ({tk}, {tn})")
+    if precision not in PRECISIONS:
+        raise InputError(f"SDM precision must be one of {PRECISIONS}, got {precision!r}")
+    tf32, bf16 = precision == "tf32", precision == "bf16"
+    W2 = wp.bfloat16 if bf16 else float
     @wp.func
     def relu(a: float):
         return wp.max(a, 0.0)
 
-    @wp.kernel(enable_backward=False, module="unique")
+    @wp.kernel(enable_backward=False, module="unique", module_options={"enable_backward": False})
     def sdm_mlp_tile(
         x: wp.array2d[float],
         w1: wp.array2d[float],
         b1: wp.array2d[float],
-        w2: wp.array2d[float],
+        w2: wp.array2d[W2],
         b2: wp.array2d[float],
         w3: wp.array2d[float],
         b3: wp.array2d[float],
@@ -132,6 +142,9 @@ def make_mlp_tile_kernel(h1: int, h2: int, tb: int, tk: int, tn: int, tf32: bool
                     if wp.static(tf32):
                         wp.tile_matmul(a, wp.tile_load(w2, shape=(tk, tn), offset=(n * h1 + k * tk, j * tn)), acc,
                                        precision="tf32")
+                    elif wp.static(bf16):
+                        wp.tile_matmul(wp.tile_astype(a, W2),
+                                       wp.tile_load(w2, shape=(tk, tn), offset=(n * h1 + k * tk, j * tn)), acc)
                     else:
                         wp.tile_matmul(a, wp.tile_load(w2, shape=(tk, tn), offset=(n * h1 + k * tk, j * tn)), acc)
                 hj = wp.tile_map(relu, acc + wp.tile_broadcast(wp.tile_load(b2, shape=(1, tn), offset=(n, j * tn)),
@@ -263,7 +276,8 @@ class SDM(Effect):
     params = (
         Param("weights", (), "-", "SDM weights file (corl-warp sdm train)", kind="path"),
         Param("mode", (), "-", "evaluation path", kind="choice", choices=("auto", "mlp", "torch", "baked")),
-        Param("precision", (), "-", "MLP matmul precision on CUDA", kind="choice", choices=("fp32", "tf32")),
+        Param("precision", (), "-", "precision of the fused MLP's layer-2 products (fp32 accumulation)", kind="choice",
+              choices=PRECISIONS),
         Param("grid", (), "-", "points per axis of the baked grid", lo=4, hi=512),
     )
 
@@ -313,14 +327,16 @@ class SDM(Effect):
             h1, h2 = f.lin.hidden
             tb, tk, tn = TILE["cuda" if dev.is_cuda else "cpu"]
             tk, tn = min(tk, h1), min(tn, h2)
-            self._kernel = make_mlp_tile_kernel(h1, h2, tb, tk, tn, self.values["precision"] == "tf32",
-                                                HOLD_LAYER1["cuda" if dev.is_cuda else "cpu"])
+            prec = self.values["precision"]
+            self._kernel = make_mlp_tile_kernel(h1, h2, tb, tk, tn, prec, HOLD_LAYER1["cuda" if dev.is_cuda else "cpu"])
             self._tb = tb
             self._loops = (2, h2 // tn, h1 // tk)
-            arr = lambda a: wp.array(np.ascontiguousarray(a, dtype=np.float32), dtype=float, device=dev)  # noqa: E731
+            arr = lambda a, dtype=float: wp.array(np.ascontiguousarray(a, dtype=np.float32), dtype=dtype, device=dev)  # noqa: E731
             L, A = f.lin, f.ang
+            w2_dtype = wp.bfloat16 if prec == "bf16" else float
             self._weights = [arr(np.vstack([L.weights_t[0], A.weights_t[0]])), arr(np.vstack([L.biases[0], A.biases[0]])),
-                             arr(np.vstack([L.weights_t[1], A.weights_t[1]])), arr(np.vstack([L.biases[1], A.biases[1]])),
+                             arr(np.vstack([L.weights_t[1], A.weights_t[1]]), w2_dtype),
+                             arr(np.vstack([L.biases[1], A.biases[1]])),
                              arr(np.vstack([L.weights_t[2], A.weights_t[2]])), arr((L.biases[2] + A.biases[2])[None, :])]
         else:
             import torch

@@ -97,7 +97,8 @@ def small_sdm():
     return Path(__file__).resolve().parents[2] / "assets" / "data" / "reference_sdm.pt"
 
 
-@pytest.mark.parametrize("mode, precision, tol", [("mlp", "fp32", 1e-4), ("mlp", "tf32", 2e-3), ("torch", "fp32", 1e-4)])
+@pytest.mark.parametrize("mode, precision, tol", [("mlp", "fp32", 1e-4), ("mlp", "tf32", 2e-3),
+                                                     ("mlp", "bf16", 5e-3), ("torch", "fp32", 1e-4)])
 def test_sdm_kernel_matches_torch_on_cuda(small_sdm, mode, precision, tol):
     import torch
 
