@@ -35,6 +35,30 @@ def main_job_settings() -> dict:
     return mod.CPU_SETTINGS, mod.sdm_model
 
 
+def parse_overrides(items: list[str]) -> dict:
+    """KEY=VALUE strings as TrainConfig fields of the right type."""
+    import dataclasses
+
+    from corl_warp.train.runner import TrainConfig
+
+    fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or key not in fields:
+            raise SystemExit(f"error: --set {item!r}: expected KEY=VALUE with KEY a TrainConfig field")
+        default = fields[key].default
+        if isinstance(default, bool):
+            out[key] = value.lower() in ("1", "true", "yes")
+        elif isinstance(default, (int, float)) and not isinstance(default, bool):
+            out[key] = type(default)(value)
+        elif key == "final_std":
+            out[key] = None if value.lower() == "none" else float(value)
+        else:
+            out[key] = value
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cpu")
@@ -49,6 +73,8 @@ def main() -> None:
                     help="auto: the fused MLP on CUDA, the baked grid on the CPU (as the main job)")
     ap.add_argument("--model", default=str(ROOT / "assets" / "models" / "sdm.toml"))
     ap.add_argument("--out", default=None, help="training folder (default: a temporary one)")
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="override main-job settings (TrainConfig fields), e.g. std_anneal_start=0.3")
     args = ap.parse_args()
 
     import torch
@@ -62,6 +88,7 @@ def main() -> None:
     from corl_warp.train.runner import TrainConfig, resolve_device, train
 
     settings, sdm_model = main_job_settings()
+    settings = dict(settings, **parse_overrides(args.set))
     device = resolve_device(args.device)
     if args.sdm_mode == "auto":
         model, _ = sdm_model(Path(args.model), device)
