@@ -5,7 +5,7 @@
 #   stages: tests | step | sdm | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM[:SDM_MODE]]]] | weights
 #   (weights: the reference SDM with the full default recipe, 200 epochs, resumable; the file is
 #   copied to OUTDIR/reference_sdm.pt when done)
-# Stage limits (s): tests 200 (about 170 cold: kernel compilation), step 120 + 150, sdm 400 (each
+# Stage limits (s): tests 300 (170 cold before the bf16 test: kernel compilation), step 120 + 150, sdm 400 (each
 # new tile configuration compiles for minutes), train 540, weights 540: keep one device call's
 # stages inside its 600 s.
 set -uo pipefail
@@ -18,7 +18,7 @@ nvidia-smi --query-gpu=name,memory.total,clocks.max.sm,driver_version --format=c
 for stage in "$@"; do
   echo "=== $stage $(date +%T)"
   case $stage in
-    tests) timeout 200 "$PY" -m pytest -q -s -rs tests/gpu -p no:cacheprovider 2>&1 | tee "$out/gpu_tests.log" ;;
+    tests) timeout 300 "$PY" -m pytest -q -s -rs tests/gpu -p no:cacheprovider 2>&1 | tee "$out/gpu_tests.log" ;;
     step) timeout 120 "$PY" benchmarks/bench_step.py --device cuda:0 --worlds 1000 10000 100000 1000000 --policy \
             --drag box linear sdm_baked 2>&1 | tee "$out/bench_step.log"
           timeout 150 "$PY" benchmarks/bench_step.py --device cuda:0 --worlds 1000 10000 100000 1000000 --policy \
