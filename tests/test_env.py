@@ -425,3 +425,19 @@ def test_on_iteration_stops_training_and_in_memory_policy_matches_export(model, 
     obs = torch.randn(8, 17, generator=torch.Generator().manual_seed(3))
     with torch.inference_mode():
         torch.testing.assert_close(policies[-1](obs), exported(obs))
+
+
+def test_std_cap_reaches_final_std_at_std_anneal_end(model, tmp_path):
+    """std_anneal_end: the cap reaches final_std at that fraction of the iterations, then stays there."""
+    from corl_warp.train.runner import TrainConfig, train
+
+    cfg = TrainConfig(num_envs=32, iterations=4, num_steps_per_env=4, out=str(tmp_path / "run"), device="cpu",
+                      init_std=0.8, final_std=0.1, std_anneal_start=0.25, std_anneal_end=0.5, export=False,
+                      use_clipped_value_loss=False, entropy_coef=0.01)
+    res = train(cfg, model=model, print_fn=lambda *a, **k: None)
+    std = [h["action_std"] for h in res.history]
+    assert std[0] > 0.7 and std[1] > 0.7  # the cap starts after iteration 1 (k = 1) ...
+    assert std[2] == pytest.approx(0.1, abs=0.02) and std[3] == pytest.approx(0.1, abs=0.02)  # ... and is final at once
+    ckpt = torch.load(res.checkpoint, map_location="cpu", weights_only=False)
+    std_param = [v for k, v in ckpt["actor_state_dict"].items() if k.endswith("std_param")][0]
+    assert float(std_param.max()) <= 0.1 + 1e-6 and float(std_param.min()) > 0.09  # capped (an update may go below)
