@@ -82,8 +82,7 @@ def main() -> None:
 
     wp.config.log_level = wp.LOG_WARNING
     setup_threads(args.device)
-    from corl_warp.effects import make_effect
-    from corl_warp.model import HydroModel, load_model
+    from corl_warp.model import load_model
     from corl_warp.train.evaluate import EvalConfig, evaluate
     from corl_warp.train.runner import TrainConfig, resolve_device, train
 
@@ -94,10 +93,7 @@ def main() -> None:
         model, _ = sdm_model(Path(args.model), device)
     else:
         model = load_model(args.model)
-        sdm = model.effect("sdm")
-        values = dict(sdm.to_toml_values(), mode=args.sdm_mode)
-        model = HydroModel(model.vehicle, [make_effect("sdm", model.vehicle, values, where=args.model) if e is sdm
-                                           else e for e in model.effects], model.path, model.description)
+        model = model.with_effect("sdm", **dict(model.effect("sdm").to_toml_values(), mode=args.sdm_mode))
     mode = model.effect("sdm").resolved_mode(wp.get_device(device)) if model.effect("sdm") else None
     out = Path(args.out or tempfile.mkdtemp(prefix="bench_train_"))
     evals: list[dict] = []

@@ -27,17 +27,13 @@ def main() -> None:
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING
-    from corl_warp.effects import make_effect
-    from corl_warp.model import HydroModel, load_model
+    from corl_warp.model import load_model
     from corl_warp.train.runner import TrainConfig, train
 
     settings, _ = main_job_settings()
     path = ROOT / "assets" / "models" / "sdm.toml"
     model = load_model(path)
-    sdm = model.effect("sdm")
-    model = HydroModel(model.vehicle, [make_effect("sdm", model.vehicle, dict(sdm.to_toml_values(), mode=args.sdm_mode),
-                                                   where=str(path)) if e is sdm else e for e in model.effects],
-                       model.path, model.description)
+    model = model.with_effect("sdm", **dict(model.effect("sdm").to_toml_values(), mode=args.sdm_mode))
     acts = [torch.profiler.ProfilerActivity.CPU] + ([torch.profiler.ProfilerActivity.CUDA]
                                                     if args.device.startswith("cuda") else [])
     prof = torch.profiler.profile(activities=acts)

@@ -56,9 +56,11 @@ class HydroModel:
         return [e.name for e in self.effects]
 
     def with_effect(self, name: str, **values) -> "HydroModel":
-        """A copy with the effect added (or replaced) with the given parameter values."""
-        effects = [e for e in self.effects if e.name != name]
-        effects.append(make_effect(name, self.vehicle, values))
+        """A copy with the effect added at the end, or replaced where it stands (keeping the place its
+        errors name), with the given parameter values."""
+        old = self.effect(name)
+        new = make_effect(name, self.vehicle, values, where=old.where if old is not None else "")
+        effects = [new if e is old else e for e in self.effects] if old is not None else [*self.effects, new]
         return HydroModel(self.vehicle, effects, self.path, self.description)
 
     def without(self, name: str) -> "HydroModel":

@@ -79,9 +79,8 @@ DEFAULT_ENVS = 1024
 
 def sdm_model(path: Path, device: str):
     """The SDM model; on the CPU with its sdm effect switched to the baked grid (same SDM, faster)."""
-    from corl_warp.effects import make_effect
     from corl_warp.errors import InputError
-    from corl_warp.model import HydroModel, load_model
+    from corl_warp.model import load_model
 
     try:
         model = load_model(path)
@@ -92,9 +91,7 @@ def sdm_model(path: Path, device: str):
     note = None
     if sdm is not None and not device.startswith("cuda") and sdm.values.get("mode") != "baked":
         values = dict(sdm.to_toml_values(), mode="baked")
-        effects = [make_effect("sdm", model.vehicle, values, where=str(path)) if e is sdm else e
-                   for e in model.effects]
-        model = HydroModel(model.vehicle, effects, model.path, model.description)
+        model = model.with_effect("sdm", **values)
         grid = int(values.get("grid", 64))
         note = (f"SDM evaluated in baked mode (each MLP tabulated on a {grid}^3 grid over its training range, "
                 "trilinear): a faster evaluation of the same SDM")

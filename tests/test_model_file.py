@@ -40,6 +40,18 @@ def test_good_model_loads_and_round_trips(tmp_path):
     assert again.vehicle.mass == m.vehicle.mass
 
 
+def test_with_effect_replaces_in_place_and_adds_at_the_end(tmp_path):
+    m = load_model(write(tmp_path, GOOD))
+    old = m.effect("linear_drag")
+    r = m.with_effect("linear_drag", d=[1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    assert r.effect_names == ["buoyancy", "linear_drag", "added_mass"]  # same place
+    np.testing.assert_allclose(r.effect("linear_drag").values["d_pos"][0], [1, 2, 3, 4, 5, 6])
+    assert r.effect("linear_drag").where == old.where  # errors still name the model file's line
+    assert m.effect("linear_drag") is old  # the original is untouched
+    a = m.with_effect("current", v_c=[0.1, 0.0, 0.0])
+    assert a.effect_names == ["buoyancy", "linear_drag", "added_mass", "current"]
+
+
 def test_vehicle_resolves_from_the_package(tmp_path):
     m = load_model(write(tmp_path, 'vehicle = "assets/usd/reference_auv.usda"\n[[effect]]\nname = "buoyancy"\n'))
     assert m.vehicle.num_thrusters == 6
