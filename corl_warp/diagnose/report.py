@@ -212,21 +212,12 @@ def render_html(body: dict, images: dict[str, bytes], summary: str) -> str:
 
 def write_outputs(out_dir, body: dict, images: dict[str, bytes], summary: str) -> list[Path]:
     """Write the figures, report.json and report.html into ``out_dir`` (atomically, each)."""
-    from ..io.atomic import atomic_path, atomic_write_text
+    from ..io.atomic import atomic_write_files
 
-    out_dir = Path(out_dir)
     body = json_safe(body)
     text = json.dumps(body, indent=2) + "\n"
     page = render_html(body, images, summary)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    written = []
-    for name, data in images.items():
-        with atomic_path(out_dir / name) as tmp:
-            tmp.write_bytes(data)
-        written.append(out_dir / name)
-    atomic_write_text(out_dir / "report.json", text)
-    atomic_write_text(out_dir / "report.html", page)
-    return written + [out_dir / "report.json", out_dir / "report.html"]
+    return atomic_write_files(out_dir, {**images, "report.json": text, "report.html": page})
 
 
 def write_log_report(diag, out_dir, added=None) -> list[Path]:

@@ -11,7 +11,7 @@ import tempfile
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["atomic_path", "atomic_write_text", "write_frame"]
+__all__ = ["atomic_path", "atomic_write_text", "atomic_write_files", "write_frame"]
 
 
 @contextlib.contextmanager
@@ -48,6 +48,18 @@ def atomic_write_text(target: str | os.PathLike, text: str) -> None:
     """Write ``text`` to ``target`` atomically."""
     with atomic_path(target) as tmp:
         tmp.write_text(text)
+
+
+def atomic_write_files(out_dir: str | os.PathLike, files: dict[str, bytes | str]) -> list[Path]:
+    """Write each ``{name: content}`` into ``out_dir`` atomically (bytes as-is, str as text); the paths."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, data in files.items():
+        with atomic_path(out_dir / name) as tmp:
+            tmp.write_bytes(data) if isinstance(data, bytes) else tmp.write_text(data)
+        written.append(out_dir / name)
+    return written
 
 
 def write_frame(df, target: str | os.PathLike, fmt: str | None = None) -> Path:

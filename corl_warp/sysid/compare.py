@@ -193,21 +193,12 @@ def _png_bytes(fig) -> bytes:
 def write_comparison(comp: Comparison, out_dir: str | os.PathLike, max_trials: int = 2) -> list[Path]:
     """Write ``compare.json``, ``traces.png`` and ``errors.png`` into ``out_dir``. All contents
     are produced in memory first; each file is then written atomically."""
-    from ..io.atomic import atomic_path, atomic_write_text
+    from ..io.atomic import atomic_write_files
 
-    out_dir = Path(out_dir)
     text = json.dumps(comp.to_json(), indent=2) + "\n"
     images = {"traces.png": _png_bytes(_traces_figure(comp, max_trials)),
               "errors.png": _png_bytes(_errors_figure(comp))}
-    out_dir.mkdir(parents=True, exist_ok=True)
-    written = []
-    for name, data in images.items():
-        with atomic_path(out_dir / name) as tmp:
-            tmp.write_bytes(data)
-        written.append(out_dir / name)
-    atomic_write_text(out_dir / "compare.json", text)
-    written.append(out_dir / "compare.json")
-    return written
+    return atomic_write_files(out_dir, {**images, "compare.json": text})
 
 
 # --------------------------------------------------------------------------- drag curves
