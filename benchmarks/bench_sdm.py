@@ -58,9 +58,9 @@ def main() -> None:
         rng = np.random.default_rng(0)
         nu = np.concatenate([rng.uniform(-1, 1, (n, 3)), rng.uniform(-1.5, 1.5, (n, 3))], 1).astype(np.float32)
         default_tile = (*sdm_kernels.TILE["cuda"], sdm_kernels.CUDA_BLOCK_DIM, int(sdm_kernels.HOLD_LAYER1["cuda"]))
-        paths = [("warp_fused", "mlp", "fp32", default_tile), ("warp_fused", "mlp", "tf32", default_tile),
-                 ("warp_fused", "mlp", "bf16", default_tile), ("warp_baked", "baked", "fp32", None)]
         if dev.is_cuda:
+            paths = [("warp_fused", "mlp", prec, default_tile) for prec in ("fp32", "tf32", "bf16")]
+            paths.append(("warp_baked", "baked", "fp32", None))
             for spec in args.tiles:
                 tile = tuple(int(v) for v in spec.split(","))
                 tile = tile + (0,) * (5 - len(tile))
