@@ -2,7 +2,7 @@
 # The CUDA checks and GPU benchmarks (run on the GPU machine). Stages run in the order given, each
 # under its own time limit; the logs and the benchmarks' JSON end up in OUTDIR/results-<time>.tgz.
 #   usage: scripts/gpu_checks.sh OUTDIR STAGE...
-#   stages: tests | step | sdm | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM[:SDM_MODE]]]] | weights
+#   stages: tests[:PYTEST_K] | step | sdm | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM[:SDM_MODE]]]] | weights[:LIMIT_S]
 #   (weights: the reference SDM with the full default recipe, 200 epochs, resumable; the file is
 #   copied to OUTDIR/reference_sdm.pt when done)
 # Stage limits (s): tests 300 (170 cold before the bf16 test: kernel compilation), step 120 + 150, sdm 400 (each
@@ -15,10 +15,19 @@ mkdir -p "$out" "$dest"
 export PYTHONUNBUFFERED=1
 PY=${PY:-$(command -v python || command -v python3)}
 nvidia-smi --query-gpu=name,memory.total,clocks.max.sm,driver_version --format=csv > "$out/gpu.txt" 2>&1
+# a reference SDM made by an earlier 'weights' stage on this (warm) machine replaces the embedded one
+use_new_weights() {
+  if [ -f /tmp/ref/reference_sdm.pt ]; then
+    cp /tmp/ref/reference_sdm.pt assets/data/reference_sdm.pt
+    echo "using the new reference SDM: $(sha256sum assets/data/reference_sdm.pt)"
+  fi
+}
 for stage in "$@"; do
   echo "=== $stage $(date +%T)"
   case $stage in
-    tests) timeout 300 "$PY" -m pytest -q -s -rs tests/gpu -p no:cacheprovider 2>&1 | tee "$out/gpu_tests.log" ;;
+    tests|tests:*) k=${stage#tests}; k=${k#:}
+            timeout 300 "$PY" -m pytest -q -s -rs tests/gpu -p no:cacheprovider ${k:+-k "$k"} 2>&1 \
+              | tee -a "$out/gpu_tests.log" ;;
     step) timeout 120 "$PY" benchmarks/bench_step.py --device cuda:0 --worlds 1000 10000 100000 1000000 --policy \
             --drag box linear sdm_baked 2>&1 | tee "$out/bench_step.log"
           timeout 150 "$PY" benchmarks/bench_step.py --device cuda:0 --worlds 1000 10000 100000 1000000 --policy \
@@ -26,12 +35,17 @@ for stage in "$@"; do
     sdm) timeout 400 "$PY" benchmarks/bench_sdm.py --device cuda:0 --worlds 10000 100000 \
             --tiles 32,64,64,128,1 --tile-precisions fp32 tf32 2>&1 | tee "$out/bench_sdm.log" ;;
     train:*) IFS=: read -r _ envs iters every from mode <<< "$stage"
+            use_new_weights
             timeout 540 "$PY" benchmarks/bench_train.py --device cuda:0 --envs "$envs" --iterations "${iters:-1200}" \
               --eval-every "${every:-25}" --eval-from "${from:-0}" --sdm-mode "${mode:-baked}" --episodes 1000 \
               2>&1 | awk '/^it /{n++; if (n%50) next} {print}' | tee "$out/bench_train_$envs.log" ;;
-    weights) mkdir -p /tmp/ref
-            timeout 540 "$PY" -m corl_warp.cli --device cuda:0 sdm train --linear assets/data/linear.parquet \
+    weights|weights:*) lim=${stage#weights}; lim=${lim#:}; mkdir -p /tmp/ref; t0=$SECONDS
+            timeout "${lim:-540}" "$PY" -m corl_warp.cli --device cuda:0 sdm train --linear assets/data/linear.parquet \
               --angular assets/data/angular.parquet --out /tmp/ref/reference_sdm.pt --no-progress 2>&1 | tail -30
+            echo "weights stage: $((SECONDS - t0)) s"
+            ls -la /tmp/ref
+            [ -f /tmp/ref/reference_sdm.pt.ckpt ] && "$PY" -c "import torch; print('checkpoint at epoch', \
+              torch.load('/tmp/ref/reference_sdm.pt.ckpt', weights_only=True)['epoch'])"
             [ -f /tmp/ref/reference_sdm.pt ] && cp /tmp/ref/reference_sdm.pt "$dest/" ;;
     *) echo "unknown stage $stage" ;;
   esac

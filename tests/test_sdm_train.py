@@ -284,3 +284,42 @@ def test_outputs_zero_by_symmetry_are_not_blown_up_to_unit_variance():
     np.testing.assert_allclose(s[3:], y[:, 3:].std(axis=0))  # real outputs keep their scale
     assert np.all(s[:3] >= OUTPUT_STD_FLOOR * 2.0 * 0.9)
     assert np.all((y[:, :3] / s[:3]).var(axis=0) < 1e-3)  # round-off no longer weighs in the loss
+
+
+def test_padded_batches_equal_a_plain_minibatch_loop():
+    """The trainer's fixed-size steps (a short last batch padded with a weight-0 row, so the step can be a
+    CUDA graph) give the same epoch as the textbook loop: mse_loss over slices of the permutation."""
+    from corl_warp.sdm.train import _NetData, _Stepper
+
+    lin, _ = tables(203, 10, seed=5)  # 203 rows -> 162 train rows: batches of 32 end with a batch of 2
+    cfg = small_cfg()
+    d = _NetData("lin", lin, {"sha256": "-"}, cfg, torch.device("cpu"), "test")
+    x, y = d.t["train"]
+    assert len(x) % cfg.batch_linear != 0
+
+    def fresh():
+        torch.manual_seed(0)
+        m = SurrogateDragModel(cfg.hidden)
+        m.set_normalisation("lin", **d.norm)
+        return m, torch.optim.Adam(m.net("lin").parameters(), lr=1e-2)
+
+    perms = [torch.randperm(len(x), generator=torch.Generator().manual_seed(e)) for e in range(3)]
+    ref_model, ref_opt = fresh()
+    ref_losses = []
+    for perm in perms:
+        tot = 0.0
+        for i in range(0, len(x), cfg.batch_linear):
+            idx = perm[i:i + cfg.batch_linear]
+            loss = torch.nn.functional.mse_loss(ref_model.forward_net("lin", x[idx], normalised_output=True), y[idx])
+            ref_opt.zero_grad()
+            loss.backward()
+            ref_opt.step()
+            tot += float(loss.detach()) * len(idx)
+        ref_losses.append(tot / len(x))
+
+    model, opt = fresh()
+    stepper = _Stepper(model, opt, d, cuda_graph=True)  # no graph on the CPU
+    losses = [stepper.epoch(p) for p in perms]
+    np.testing.assert_allclose(losses, ref_losses, rtol=1e-5)
+    for a, b in zip(model.lin_net.parameters(), ref_model.lin_net.parameters()):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)

@@ -38,7 +38,8 @@ OUTPUT_STD_FLOOR = 1e-3  # [-] relative to the largest output scale, see _output
 STD_FLOOR = 1e-8  # a column whose std is below this is not scaled (std set to 1): constant outputs
 _CKPT_VERSION = 1
 # Fields that do not change the result: a checkpoint made with other values is still valid.
-_RUNTIME_FIELDS = ("device", "resume", "max_epochs_this_run", "progress", "vehicle", "eval_batch")
+_RUNTIME_FIELDS = ("device", "resume", "max_epochs_this_run", "progress", "vehicle", "eval_batch",
+                   "cuda_graph")
 
 
 @dataclass
@@ -62,6 +63,7 @@ class SDMTrainConfig:
     max_epochs_this_run: int | None = None  # stop (keeping the checkpoint) after this many epochs
     progress: bool = True  # tqdm progress bar
     eval_batch: int = 65536  # rows per forward pass when evaluating
+    cuda_graph: bool = True  # on CUDA, replay each net's optimiser step as a captured CUDA graph
 
     def hyperparameters(self) -> dict:
         """The fields that determine the trained weights (JSON-friendly)."""
@@ -148,8 +150,8 @@ class _NetData:
         mask = select_rows(df, net)
         rows = df.loc[mask]
         self.net = net
-        self.x = rows[list(INPUTS[net])].to_numpy(np.float64)
-        self.y = rows[list(WRENCH_COLUMNS)].to_numpy(np.float64)
+        self.x = rows[list(INPUTS[net])].to_numpy(np.float64, copy=True)
+        self.y = rows[list(WRENCH_COLUMNS)].to_numpy(np.float64, copy=True)
         if len(self.x) == 0:
             zero = "p = q = r = 0" if net == "lin" else "u = v = w = 0"
             raise InputError(f"{where}: no rows with {zero} (the {net} net trains on those)")
@@ -179,19 +181,91 @@ def _mse(model: SurrogateDragModel, net: str, x: torch.Tensor, yn: torch.Tensor,
         return tot / (len(x) * yn.shape[1])
 
 
-def _epoch(model, opt, d: _NetData, epoch: int, seed: int) -> float:
-    x, y = d.t["train"]
-    g = torch.Generator().manual_seed(int(seed) * 1_000_003 + 7919 * epoch + NETS.index(d.net))
-    perm = torch.randperm(len(x), generator=g).to(x.device)
-    tot = torch.zeros((), device=x.device)  # accumulated on the device: no sync per batch
-    for i in range(0, len(x), d.batch):
-        idx = perm[i:i + d.batch]
-        loss = torch.nn.functional.mse_loss(model.forward_net(d.net, x[idx], normalised_output=True), y[idx])
-        opt.zero_grad(set_to_none=True)
+class _Stepper:
+    """The optimiser step of one net on a mini-batch of training-row indices.
+
+    Every batch has the configured size: the epoch's permutation is padded with the index of a
+    dummy row of weight 0, so a short last batch is the weighted mean over its real rows (the
+    same loss as a smaller batch). With fixed shapes the step can be captured as a CUDA graph:
+    on CUDA the first ``GRAPH_WARMUP`` steps run eagerly on a side stream (real training steps,
+    as graph capture requires), the step is then captured once and replayed for every further
+    batch, which removes the ~35 kernel launches and their Python around every step (the
+    paper's batches of 64 / 32 rows are launch-bound on a GPU). Eager and replayed steps run
+    the same kernels. A capture that fails falls back to eager steps, with a warning.
+    """
+
+    GRAPH_WARMUP = 3
+
+    def __init__(self, model: SurrogateDragModel, opt: torch.optim.Optimizer, d: _NetData, cuda_graph: bool):
+        x, y = d.t["train"]
+        self.n, self.batch = len(x), d.batch
+        self.model, self.opt, self.net = model, opt, d.net
+        self.x = torch.cat([x, x[:1]])  # row n: the padding row, weight 0
+        self.y = torch.cat([y, y[:1]])
+        self.w = torch.ones(self.n + 1, device=x.device)
+        self.w[self.n] = 0.0
+        self.idx = torch.full((self.batch,), self.n, dtype=torch.long, device=x.device)
+        self.tot = torch.zeros((), device=x.device)  # summed loss x rows: no sync per batch
+        self.use_graph = bool(cuda_graph) and x.device.type == "cuda"
+        self.graph = None
+        self.eager_steps = 0
+
+    def _step(self) -> None:
+        w = self.w[self.idx]
+        pred = self.model.forward_net(self.net, self.x[self.idx], normalised_output=True)
+        rows = w.sum()
+        loss = (w * ((pred - self.y[self.idx]) ** 2).sum(dim=1)).sum() / (rows.clamp(min=1.0) * pred.shape[1])
         loss.backward()
-        opt.step()
-        tot += loss.detach() * len(idx)
-    return float(tot) / len(x)
+        self.opt.step()
+        self.tot += loss.detach() * rows
+
+    def _eager(self) -> None:
+        self.opt.zero_grad(set_to_none=True)
+        if not self.use_graph:
+            self._step()
+            return
+        side = torch.cuda.Stream()
+        side.wait_stream(torch.cuda.current_stream())
+        with torch.cuda.stream(side):
+            self._step()
+        torch.cuda.current_stream().wait_stream(side)
+        self.eager_steps += 1
+
+    def _capture(self) -> None:
+        self.opt.zero_grad(set_to_none=True)  # the graph allocates (and then owns) the gradients
+        graph = torch.cuda.CUDAGraph()
+        try:
+            with torch.cuda.graph(graph):
+                self._step()
+        except Exception as e:  # noqa: BLE001 - any capture failure: train eagerly instead
+            import warnings
+
+            warnings.warn(f"SDM trainer: CUDA-graph capture of the {self.net} net's step failed "
+                          f"({type(e).__name__}: {e}); training with eager steps", RuntimeWarning, stacklevel=3)
+            self.use_graph = False
+            return
+        self.graph = graph
+
+    def epoch(self, perm: torch.Tensor) -> float:
+        """One pass over the training rows in the order ``perm``; returns the mean loss."""
+        self.tot.zero_()
+        pad = (-len(perm)) % self.batch
+        if pad:
+            perm = torch.cat([perm, perm.new_full((pad,), self.n)])
+        for i in range(0, len(perm), self.batch):
+            self.idx.copy_(perm[i:i + self.batch])
+            if self.graph is None and self.use_graph and self.eager_steps >= self.GRAPH_WARMUP:
+                self._capture()
+            if self.graph is not None:
+                self.graph.replay()
+            else:
+                self._eager()
+        return float(self.tot) / self.n
+
+
+def _epoch(stepper: _Stepper, d: _NetData, epoch: int, seed: int) -> float:
+    g = torch.Generator().manual_seed(int(seed) * 1_000_003 + 7919 * epoch + NETS.index(d.net))
+    return stepper.epoch(torch.randperm(stepper.n, generator=g).to(stepper.x.device))
 
 
 def _test_rmse(model, d: _NetData, chunk: int) -> dict[str, float]:
@@ -264,8 +338,9 @@ def train_sdm(linear_table, angular_table, out: str | os.PathLike,
     for net, d in data.items():
         model.set_normalisation(net, **d.norm)
     model.to(device)
+    cuda = device.type == "cuda"
     opts = {net: torch.optim.Adam(model.net(net).parameters(), lr=d.lr, weight_decay=cfg.weight_decay,
-                                  fused=device.type == "cuda")  # one multi-tensor kernel per step on the GPU
+                                  fused=cuda, capturable=cuda)  # one kernel per step, graph-capturable
             for net, d in data.items()}
     curves = {net: {"train_loss": [], "val_loss": []} for net in NETS}
     best = {net: {"val": float("inf"), "epoch": -1, "state": None} for net in NETS}
@@ -280,13 +355,14 @@ def train_sdm(linear_table, angular_table, out: str | os.PathLike,
         if start > cfg.epochs:
             raise InputError(f"{ckpt_path}: checkpoint is at epoch {start}, past epochs={cfg.epochs}")
 
+    steppers = {net: _Stepper(model, opts[net], d, cfg.cuda_graph) for net, d in data.items()}
     stop = cfg.epochs if cfg.max_epochs_this_run is None else min(cfg.epochs, start + int(cfg.max_epochs_this_run))
     bar = _progress(cfg, start)
     try:
         for epoch in range(start, stop):
             for net, d in data.items():
                 model.net(net).train()
-                tl = _epoch(model, opts[net], d, epoch, cfg.seed)
+                tl = _epoch(steppers[net], d, epoch, cfg.seed)
                 vl = _mse(model, net, *d.t["val"], cfg.eval_batch)
                 curves[net]["train_loss"].append(tl)
                 curves[net]["val_loss"].append(vl)

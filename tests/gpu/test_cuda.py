@@ -129,3 +129,25 @@ def test_sdm_runs_inside_a_captured_graph(small_sdm):
             sim.step(20)
         assert sims[1]._graph is not None
         np.testing.assert_allclose(sims[1].states(), sims[0].states(), rtol=0, atol=1e-5)
+
+
+def test_sdm_trainer_graph_replay_equals_eager_steps(tmp_path):
+    """The SDM trainer's CUDA-graph step trains the same nets as eager steps (same kernels)."""
+    import warnings
+
+    import torch
+    from test_sdm_train import small_cfg, tables
+
+    from corl_warp.sdm import train_sdm
+
+    lin, ang = tables(3000, 2000)
+    runs = {}
+    for graph in (False, True):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RuntimeWarning)  # a failed capture warns: fail here instead
+            runs[graph] = train_sdm(lin, ang, tmp_path / f"graph{graph}.pt",
+                                    small_cfg(device=DEV, cuda_graph=graph, epochs=3))
+    for a, b in zip(runs[True].model.parameters(), runs[False].model.parameters()):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(runs[True].metadata["nets"]["lin"]["curve"]["val_loss"],
+                               runs[False].metadata["nets"]["lin"]["curve"]["val_loss"], rtol=1e-4)
