@@ -441,3 +441,16 @@ def test_std_cap_reaches_final_std_at_std_anneal_end(model, tmp_path):
     ckpt = torch.load(res.checkpoint, map_location="cpu", weights_only=False)
     std_param = [v for k, v in ckpt["actor_state_dict"].items() if k.endswith("std_param")][0]
     assert float(std_param.max()) <= 0.1 + 1e-6 and float(std_param.min()) > 0.09  # capped (an update may go below)
+
+
+def test_other_rsl_rl_major_version_is_refused_with_the_fix(monkeypatch):
+    """rsl-rl 6.x restructured the Logger and PPO internals the runner hooks into: say so, with the fix."""
+    import importlib.metadata
+
+    from corl_warp.errors import InputError
+    from corl_warp.train import runner
+
+    runner._check_rsl_rl_version()  # the installed one is supported
+    monkeypatch.setattr(importlib.metadata, "version", lambda name: "6.1.0")
+    with pytest.raises(InputError, match=r"needs rsl-rl-lib 5\.x, found 6\.1\.0.*<6"):
+        runner._runner_class()

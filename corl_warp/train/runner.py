@@ -178,7 +178,23 @@ def resolve_model(drag: str | None = "box", model: str | None = None):
     raise InputError(f"unknown drag model '{drag}' (allowed: {', '.join(DRAG_MODELS)})")
 
 
+RSL_RL_MAJOR = 5  # the runner hooks below read rsl-rl 5.x internals (Logger buffers, PPO.update)
+
+
+def _check_rsl_rl_version() -> None:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        v = version("rsl-rl-lib")
+    except PackageNotFoundError:
+        return  # a source checkout: trust it
+    if int(v.split(".")[0]) != RSL_RL_MAJOR:
+        raise InputError(f"corl_warp's trainer needs rsl-rl-lib {RSL_RL_MAJOR}.x, found {v}: "
+                         f"pip install 'rsl-rl-lib>={RSL_RL_MAJOR}.5,<{RSL_RL_MAJOR + 1}'")
+
+
 def _runner_class():
+    _check_rsl_rl_version()
     from rsl_rl.runners import OnPolicyRunner
 
     class Runner(OnPolicyRunner):
