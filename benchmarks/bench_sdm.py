@@ -39,6 +39,8 @@ def main() -> None:
                          "N chunk, threads per block, and 1 to hold layer 1 in shared memory), in each of "
                          "--tile-precisions")
     ap.add_argument("--tile-precisions", nargs="*", default=["fp32"], choices=("fp32", "tf32", "bf16"))
+    ap.add_argument("--precisions", nargs="*", default=["fp32", "tf32", "bf16"], choices=("fp32", "tf32", "bf16"),
+                    help="precisions of the fused kernel with the default tiles (CUDA); fp32 is the accuracy reference")
     args = ap.parse_args()
 
     import torch
@@ -59,7 +61,7 @@ def main() -> None:
         nu = np.concatenate([rng.uniform(-1, 1, (n, 3)), rng.uniform(-1.5, 1.5, (n, 3))], 1).astype(np.float32)
         default_tile = (*sdm_kernels.TILE["cuda"], sdm_kernels.CUDA_BLOCK_DIM, int(sdm_kernels.HOLD_LAYER1["cuda"]))
         if dev.is_cuda:
-            paths = [("warp_fused", "mlp", prec, default_tile) for prec in ("fp32", "tf32", "bf16")]
+            paths = [("warp_fused", "mlp", prec, default_tile) for prec in dict.fromkeys(["fp32", *args.precisions])]
             paths.append(("warp_baked", "baked", "fp32", None))
             for spec in args.tiles:
                 tile = tuple(int(v) for v in spec.split(","))

@@ -2,7 +2,7 @@
 # The CUDA checks and GPU benchmarks (run on the GPU machine). Stages run in the order given, each
 # under its own time limit; the logs and the benchmarks' JSON end up in OUTDIR/results-<time>.tgz.
 #   usage: scripts/gpu_checks.sh OUTDIR STAGE...
-#   stages: tests[:PYTEST_K] | step | sdm | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM[:SDM_MODE]]]] | weights[:LIMIT_S]
+#   stages: tests[:PYTEST_K] | step | sdm | sdm-new (bf16 and held layer 1 only) | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM[:SDM_MODE]]]] | weights[:LIMIT_S]
 #   (weights: the reference SDM with the full default recipe, 200 epochs, resumable; the file is
 #   copied to OUTDIR/reference_sdm.pt when done)
 # Stage limits (s): tests 300 (170 cold before the bf16 test: kernel compilation), step 120 + 150, sdm 400 (each
@@ -34,6 +34,8 @@ for stage in "$@"; do
             --drag sdm_mlp --steps 5 --repeat 3 2>&1 | tee "$out/bench_step_mlp.log" ;;
     sdm) timeout 400 "$PY" benchmarks/bench_sdm.py --device cuda:0 --worlds 10000 100000 \
             --tiles 32,64,64,128,1 --tile-precisions fp32 tf32 2>&1 | tee "$out/bench_sdm.log" ;;
+    sdm-new) timeout "${SDM_LIMIT:-250}" "$PY" benchmarks/bench_sdm.py --device cuda:0 --worlds 10000 100000 --precisions bf16 \
+            --tiles 32,64,64,128,1 --tile-precisions fp32 2>&1 | tee "$out/bench_sdm_new.log" ;;
     train:*) IFS=: read -r _ envs iters every from mode <<< "$stage"
             use_new_weights
             timeout 540 "$PY" benchmarks/bench_train.py --device cuda:0 --envs "$envs" --iterations "${iters:-1200}" \
