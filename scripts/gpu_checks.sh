@@ -2,7 +2,7 @@
 # The CUDA checks and GPU benchmarks (run on the GPU machine). Stages run in the order given, each
 # under its own time limit; the logs and the benchmarks' JSON end up in OUTDIR/results-<time>.tgz.
 #   usage: scripts/gpu_checks.sh OUTDIR STAGE...
-#   stages: tests[:PYTEST_K] | step | sdm | sdm-new (bf16 and held layer 1 only) | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM[:SDM_MODE]]]] | weights[:LIMIT_S]
+#   stages: tests[:PYTEST_K] | step | sdm | sdm-new (bf16 and held layer 1 only) | profile-sdm | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM[:SDM_MODE]]]] | weights[:LIMIT_S]
 #   (weights: the reference SDM with the full default recipe, 200 epochs, resumable; the file is
 #   copied to OUTDIR/reference_sdm.pt when done)
 # Stage limits (s): tests 300 (170 cold before the bf16 test: kernel compilation), step 120 + 150, sdm 400 (each
@@ -36,6 +36,18 @@ for stage in "$@"; do
             --tiles 32,64,64,128,1 --tile-precisions fp32 tf32 2>&1 | tee "$out/bench_sdm.log" ;;
     sdm-new) timeout "${SDM_LIMIT:-250}" "$PY" benchmarks/bench_sdm.py --device cuda:0 --worlds 10000 100000 --precisions bf16 \
             --tiles 32,64,64,128,1 --tile-precisions fp32 2>&1 | tee "$out/bench_sdm_new.log" ;;
+    profile-sdm) # what limits the fused SDM kernel: Nsight Compute on one launch of the fp32 kernel at 10k worlds
+            NCU=$(command -v ncu || ls /usr/local/cuda*/bin/ncu /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)
+            if [ -n "$NCU" ]; then
+              timeout "${PROFILE_LIMIT:-300}" "$NCU" -k regex:sdm_mlp_tile --launch-skip 2 --launch-count 1 \
+                --section SpeedOfLight --section Occupancy --section LaunchStats --section MemoryWorkloadAnalysis \
+                --section ComputeWorkloadAnalysis "$PY" benchmarks/bench_sdm.py --device cuda:0 --worlds 10000 \
+                --precisions fp32 --repeat 3 2>&1 | tee "$out/ncu_sdm.txt"
+            else
+              echo "no ncu on this machine; the fused bf16 kernel against torch instead"
+              timeout "${PROFILE_LIMIT:-300}" "$PY" -m pytest -q -s -rs tests/gpu -p no:cacheprovider \
+                -k "sdm_kernel_matches_torch and bf16" 2>&1 | tee -a "$out/gpu_tests.log"
+            fi ;;
     train:*) IFS=: read -r _ envs iters every from mode <<< "$stage"
             use_new_weights
             timeout 540 "$PY" benchmarks/bench_train.py --device cuda:0 --envs "$envs" --iterations "${iters:-1200}" \
