@@ -189,7 +189,7 @@ class _Stepper:
     same loss as a smaller batch). With fixed shapes the step can be captured as a CUDA graph:
     on CUDA the first ``GRAPH_WARMUP`` steps run eagerly on a side stream (real training steps,
     as graph capture requires), the step is then captured once and replayed for every further
-    batch, which removes the ~35 kernel launches and their Python around every step (the
+    batch, which removes the step's many small kernel launches and the Python around them (the
     paper's batches of 64 / 32 rows are launch-bound on a GPU). Eager and replayed steps run
     the same kernels. A capture that fails falls back to eager steps, with a warning.
     """
@@ -263,8 +263,8 @@ class _Stepper:
         return float(self.tot) / self.n
 
 
-def _epoch(stepper: _Stepper, d: _NetData, epoch: int, seed: int) -> float:
-    g = torch.Generator().manual_seed(int(seed) * 1_000_003 + 7919 * epoch + NETS.index(d.net))
+def _epoch(stepper: _Stepper, epoch: int, seed: int) -> float:
+    g = torch.Generator().manual_seed(int(seed) * 1_000_003 + 7919 * epoch + NETS.index(stepper.net))
     return stepper.epoch(torch.randperm(stepper.n, generator=g).to(stepper.x.device))
 
 
@@ -362,7 +362,7 @@ def train_sdm(linear_table, angular_table, out: str | os.PathLike,
         for epoch in range(start, stop):
             for net, d in data.items():
                 model.net(net).train()
-                tl = _epoch(steppers[net], d, epoch, cfg.seed)
+                tl = _epoch(steppers[net], epoch, cfg.seed)
                 vl = _mse(model, net, *d.t["val"], cfg.eval_batch)
                 curves[net]["train_loss"].append(tl)
                 curves[net]["val_loss"].append(vl)
