@@ -266,3 +266,32 @@ def test_simulator_accepts_scene_builder():
     assert (sw == -1).sum() == len(load_scene("tank").corl_scene.meshes)
     sim.step(2)
     assert sim.states().shape == (2, 13)
+
+
+def test_request_stop_ends_a_running_replay(log_csv, monkeypatch):
+    """The CLI's SIGTERM handler only calls request_stop(): the replay loop must end at its next frame
+    (a flag, not an exception that library code could swallow) and the server must close."""
+    from corl_warp.viewer import core
+    from corl_warp.viewer.replay import replay_logs
+
+    monkeypatch.setattr(core, "_STOP", threading.Event())  # this test's flag only
+    viewer = core.VehicleViewer(port=0, verbose=False)
+    port = viewer.port
+    result = {}
+    runner = threading.Thread(target=lambda: result.update(replay_logs([log_csv], viewer=viewer, duration=60.0)),
+                              daemon=True)
+    runner.start()
+    try:
+        http_ok(port)
+        time.sleep(1.0)  # a few frames
+        assert runner.is_alive() and viewer.is_running()
+        t0 = time.monotonic()
+        core.request_stop()
+        runner.join(timeout=10)
+        assert not runner.is_alive(), "the replay loop did not end after request_stop()"
+        assert time.monotonic() - t0 < 5.0
+    finally:
+        viewer.close()
+        runner.join(timeout=10)
+    assert result["frames"] > 0 and result["seconds"] < 30.0, result
+    assert not port_open(port)

@@ -53,15 +53,15 @@ def _pattern(args, scene):
 
 
 def _sigterm_stops() -> None:
-    """Make SIGTERM (``kill PID``) stop the viewer like Ctrl-C: loop ends, server closes, exit 0."""
+    """Make SIGTERM (``kill PID``) stop the viewer like closing it: the loop ends at its next frame,
+    the server closes, exit 0 (a flag the loops read, see corl_warp.viewer.core.request_stop)."""
     import signal
     import threading
 
-    if threading.current_thread() is threading.main_thread():
-        def _stop(signum, frame):
-            raise KeyboardInterrupt
+    from ..viewer.core import request_stop
 
-        signal.signal(signal.SIGTERM, _stop)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, lambda signum, frame: request_stop())
 
 
 def run_view(args) -> int:
@@ -81,7 +81,7 @@ def run_view(args) -> int:
     pattern = _pattern(args, scene)
     try:
         return _dispatch(args, scene, pattern)
-    except KeyboardInterrupt:  # stopped before the viewer loop began; the viewer was closed on the way out
+    except KeyboardInterrupt:  # Ctrl-C before the viewer loop began; the viewer was closed on the way out
         print("viewer stopped")
         return 0
 

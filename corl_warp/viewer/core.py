@@ -8,13 +8,25 @@ model), ``/goals/wp_<k>`` (goal triads), ``/goals/points``, ``/path``, ``/trail/
 
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
 
 from ..missions import Pattern
 
-__all__ = ["VehicleViewer", "VEHICLE_COLORS", "body_poses", "thruster_lines", "command_to_thrust"]
+__all__ = ["VehicleViewer", "VEHICLE_COLORS", "body_poses", "thruster_lines", "command_to_thrust", "request_stop"]
+
+# Set by request_stop(): every viewer loop (they all run ``while viewer.is_running()``) ends at its
+# next frame. A stop request is a flag, not an exception raised from a signal handler: an exception
+# raised at an arbitrary point can land inside library code that swallows it (seen: a SIGTERM mapped
+# to KeyboardInterrupt was lost and the replay loop ran on).
+_STOP = threading.Event()
+
+
+def request_stop() -> None:
+    """Ask every running viewer loop to end cleanly at its next frame (safe in a signal handler)."""
+    _STOP.set()
 
 VEHICLE_COLORS = ((0.95, 0.75, 0.15), (0.20, 0.80, 0.95), (0.95, 0.35, 0.75), (0.55, 0.95, 0.35))
 GOAL_COLOR = (0.15, 0.95, 0.35)
@@ -279,7 +291,7 @@ class VehicleViewer:
                 client.camera.up_direction = up
 
     def is_running(self) -> bool:
-        return self.viewer.is_running()
+        return not _STOP.is_set() and self.viewer.is_running()
 
     def close(self):
         """Stop the server (frees the port)."""

@@ -165,7 +165,7 @@ class LiveApp:
                     self.render()
                     time.sleep(0.05)
                     next_t = time.perf_counter()
-        except KeyboardInterrupt:  # Ctrl-C / SIGTERM (the CLI maps it): stop cleanly
+        except KeyboardInterrupt:  # Ctrl-C: stop cleanly (SIGTERM: core.request_stop)
             pass
         return {"steps": steps, "sim_time": self.t, "seconds": time.perf_counter() - start,
                 "mission": None if self.mission is None else self.mission.result.summary()}

@@ -145,7 +145,7 @@ class ReplayApp:
         start = time.perf_counter()
         try:
             frames = self._loop(duration, fps, loop, start)
-        except KeyboardInterrupt:  # Ctrl-C / SIGTERM (the CLI maps it): stop cleanly
+        except KeyboardInterrupt:  # Ctrl-C: stop cleanly (SIGTERM: core.request_stop)
             frames = self._frames
         secs = time.perf_counter() - start
         return {"frames": frames, "seconds": secs, "fps": frames / secs if secs > 0 else 0.0}
