@@ -128,7 +128,7 @@ def test_failures_are_not_time_outs_and_resets_are_masked(model):
     assert env._fail_code_t[0] == FAIL_RANGE and env._fail_code_t[1] == FAIL_UNHEALTHY
     assert torch.isfinite(rew).all() and rew[1] == 0.0
     assert extras["log"]["Episode/nan_resets"] == 1 and extras["log"]["Episode/out_of_range"] == 1
-    assert int(env.totals["nan_resets"]) == 1
+    assert env.episode_stats()["nan_resets"] == 1
     s_env, s_twin = env.states(), twin.states()
     assert np.isfinite(s_env).all()
     np.testing.assert_allclose(s_env[3:], s_twin[3:], atol=STATE_TOL)  # untouched worlds: as if nothing happened
@@ -139,6 +139,56 @@ def test_failures_are_not_time_outs_and_resets_are_masked(model):
     assert np.all(np.linalg.norm(s_env[:3, 0:3] - gp[:3], axis=1) <= env.config.spawn_radius + 1e-5)
     assert np.all(s_env[:3, 7:13] == 0.0)
     assert (env.sim.bad_step.numpy() < 0).all()
+
+
+def test_step_logs_and_episode_stats_match_the_per_world_results(model):
+    """The device-side reductions (no host sync in step) against torch over the per-world buffers."""
+    # wide tolerances: the still worlds drift and turn (no thrust) but stay within them
+    env = make_env(model, n=64, seed=5, success_pos=1.0, success_ori_deg=90.0)
+    T = env.max_episode_length
+    lengths = torch.randint(0, T, (64,), dtype=torch.int32, generator=torch.Generator().manual_seed(1))
+    lengths[:8] = T - 55  # worlds 0-7 held at the goal pose: they time out as successes at step 55
+    env.episode_length_buf = lengths
+    goal_pos, goal_quat = env.goal_poses()
+    s = env.states()
+    s[:8, 0:3], s[:8, 3:7], s[:8, 7:] = goal_pos[:8], goal_quat[:8], 0.0
+    s[8, 0:3] = goal_pos[8] + [env.config.fail_radius + 1.0, 0.0, 0.0]  # out of range at the first step
+    s[9, 7] = np.nan  # unhealthy at the first step
+    env.sim.set_states(s[:10], worlds=list(range(10)))
+    still = torch.ones(64, 1)
+    still[:8] = 0.0
+    clip = 2.0 * env.config.fail_radius
+    want = {"episodes": 0, "timeouts": 0, "successes": 0, "failures": 0, "pos": 0.0, "ori": 0.0, "effort": 0.0}
+    env.episode_stats(reset=True)
+    for k in range(60):
+        _, rew, done, extras = env.step(actions(64, seed=k) * 2.0 * still)
+        log, res = extras["log"], env.episode_results()
+        assert set(log) == {"Metrics/step_reward", "Metrics/pos_err", "Episode/nan_resets", "Episode/out_of_range"}
+        torch.testing.assert_close(log["Metrics/step_reward"], rew.mean(), rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(log["Metrics/pos_err"], env._err_pos_t.clamp(max=clip).mean(), rtol=1e-5, atol=1e-6)
+        assert float(log["Episode/out_of_range"]) == float((res["fail_code"] == FAIL_RANGE).sum())
+        assert float(log["Episode/nan_resets"]) == float((res["fail_code"] == FAIL_UNHEALTHY).sum())
+        d = res["done"]
+        want["episodes"] += int(d.sum())
+        want["timeouts"] += int(res["time_out"][d].sum())
+        want["successes"] += int(res["success"][d].sum())
+        want["failures"] += int((res["fail_code"][d] != 0).sum())
+        want["pos"] += float(res["pos_err"][d].clamp(max=clip).double().sum())
+        want["ori"] += float(torch.rad2deg(res["ori_err"][d].double()).sum())
+        want["effort"] += float(res["effort"][d].double().sum())
+    got = env.episode_stats(reset=True)
+    assert want["successes"] == 8 and want["failures"] >= 2 and want["episodes"] > 12, want
+    assert got["nan_resets"] == 1 and got["out_of_range"] >= 1
+    for key in ("episodes", "timeouts", "successes", "failures"):
+        assert got[key] == want[key], key
+    n = want["episodes"]
+    assert got["success"] == pytest.approx(want["successes"] / n)
+    assert got["fail_frac"] == pytest.approx(want["failures"] / n)
+    assert got["final_pos_err"] == pytest.approx(want["pos"] / n, rel=1e-5)
+    assert got["final_ori_err_deg"] == pytest.approx(want["ori"] / n, rel=1e-5)
+    assert got["control_effort"] == pytest.approx(want["effort"] / n, rel=1e-5)
+    again = env.episode_stats()
+    assert again["episodes"] == 0 and math.isnan(again["success"]), "reset=True starts the sums again"
 
 
 def test_randomness_per_world_and_by_seed(model):

@@ -335,6 +335,54 @@ def observation_kernel(
         obs[i, 14 + k] = dx[k]
 
 
+#: per-step figures of ``extras["log"]`` (reduced on the device: no host synchronisation in the rollout)
+STEP_STATS = ("Metrics/step_reward", "Metrics/pos_err", "Episode/nan_resets", "Episode/out_of_range")
+#: sums over the episodes that ended since the last :meth:`AUVPoseEnv.episode_stats` reset
+EPISODE_SUMS = ("episodes", "timeouts", "successes", "failures", "nan_resets", "out_of_range", "final_pos_err",
+                "final_ori_err_deg", "control_effort")
+
+
+@wp.kernel
+def step_stats_kernel(
+    rew: wp.array[float],
+    err_pos: wp.array[float],
+    fail_code: wp.array[wp.int32],
+    done: wp.array[wp.bool],
+    time_out: wp.array[wp.bool],
+    term_pos: wp.array[float],
+    term_ori: wp.array[float],
+    term_effort: wp.array[float],
+    term_hold: wp.array[wp.int32],
+    hold_steps: int,
+    pos_clip: float,
+    inv_n: float,
+    # Out: this step's STEP_STATS (zeroed before the launch), and the EPISODE_SUMS (accumulated)
+    step: wp.array[float],
+    sums: wp.array[wp.float64],
+):
+    i = wp.tid()
+    wp.atomic_add(step, 0, rew[i] * inv_n)
+    wp.atomic_add(step, 1, wp.min(err_pos[i], pos_clip) * inv_n)
+    code = fail_code[i]
+    if code == FAIL_UNHEALTHY:
+        wp.atomic_add(step, 2, 1.0)
+        wp.atomic_add(sums, 4, wp.float64(1.0))
+    if code == FAIL_RANGE:
+        wp.atomic_add(step, 3, 1.0)
+        wp.atomic_add(sums, 5, wp.float64(1.0))
+    if done[i]:
+        wp.atomic_add(sums, 0, wp.float64(1.0))
+        if time_out[i]:
+            wp.atomic_add(sums, 1, wp.float64(1.0))
+            if term_hold[i] >= hold_steps:
+                wp.atomic_add(sums, 2, wp.float64(1.0))
+        if code != FAIL_NONE:
+            wp.atomic_add(sums, 3, wp.float64(1.0))
+        wp.atomic_add(sums, 6, wp.float64(wp.min(term_pos[i], pos_clip)))
+        wp.atomic_add(sums, 7, wp.float64(wp.degrees(term_ori[i])))
+        wp.atomic_add(sums, 8, wp.float64(term_effort[i]))
+
+
 # -- the env -------------------------------------------------------------------------------
 class AUVPoseEnv(VecEnv):
     """rsl-rl ``VecEnv`` for the pose task (see module docstring).
@@ -387,6 +435,8 @@ class AUVPoseEnv(VecEnv):
             self._term_effort = z(n)
             self._term_hold = z(n, dtype=wp.int32)
             self._obs = z(n, NUM_OBS)
+            self._step_stats = z(len(STEP_STATS))
+            self._ep_sums = z(len(EPISODE_SUMS), dtype=wp.float64)
             self._apply_mass_properties(buoy)
 
         t = wp.to_torch
@@ -396,8 +446,7 @@ class AUVPoseEnv(VecEnv):
         self._term_pos_t, self._term_ori_t = t(self._term_pos), t(self._term_ori)
         self._term_effort_t, self._term_hold_t = t(self._term_effort), t(self._term_hold)
         self._obs_t = t(self._obs)
-        self.totals = {k: torch.zeros((), dtype=torch.int64, device=self.device)
-                       for k in ("episodes", "timeouts", "successes", "out_of_range", "nan_resets")}
+        self._step_stats_t = t(self._step_stats)
         self._coeffs = self.reward.warp_coeffs()
         self._post_kernel = post_step_kernel(self.reward.kind)
         self._counter = 0
@@ -513,35 +562,33 @@ class AUVPoseEnv(VecEnv):
                                self._term_effort, self._term_hold])
             sim.write_states(self._state, self._mask)
             self._observe()
-        extras = {"time_outs": self._time_out_t.clone(), "log": self._log()}
+            self._step_stats.zero_()
+            wp.launch(step_stats_kernel, dim=n, device=self.device,
+                      inputs=[self._rew, self._err_pos, self._fail_code, self._done, self._time_out, self._term_pos,
+                              self._term_ori, self._term_effort, self._term_hold, self.hold_steps,
+                              2.0 * c.fail_radius, 1.0 / n], outputs=[self._step_stats, self._ep_sums])
+        stats = self._step_stats_t.clone()  # fresh: rsl-rl keeps every step's log until the iteration ends
+        extras = {"time_outs": self._time_out_t.clone(), "log": {k: stats[j] for j, k in enumerate(STEP_STATS)}}
         rew = self._rew_t.clone() if c.reward_scale == 1.0 else self._rew_t * c.reward_scale
         return self.get_observations(), rew, self._done_t.clone(), extras
 
     # -- logging -------------------------------------------------------------------------
-    def _log(self) -> dict:
-        done, code = self._done_t, self._fail_code_t
-        nan = (code == FAIL_UNHEALTHY).sum()
-        out_of_range = (code == FAIL_RANGE).sum()
-        success = self._time_out_t & (self._term_hold_t >= self.hold_steps)
-        tot = self.totals
-        tot["episodes"] += done.sum()
-        tot["timeouts"] += self._time_out_t.sum()
-        tot["successes"] += success.sum()
-        tot["out_of_range"] += out_of_range
-        tot["nan_resets"] += nan
-        log = {
-            "Metrics/step_reward": self._rew_t.mean(),
-            "Metrics/pos_err": self._err_pos_t.clamp(max=2.0 * self.config.fail_radius).mean(),
-            "Episode/nan_resets": nan.float(),  # worlds reset for NaN/explosion, per step
-            "Episode/out_of_range": out_of_range.float(),  # worlds that left the fail radius, per step
-        }
-        if bool(done.any()):
-            log["Episode/final_pos_err"] = self._term_pos_t[done].clamp(max=2.0 * self.config.fail_radius)
-            log["Episode/final_ori_err_deg"] = torch.rad2deg(self._term_ori_t[done])
-            log["Episode/control_effort"] = self._term_effort_t[done]
-            log["Episode/success"] = success[done].float()
-            log["Episode/fail_frac"] = (code[done] != FAIL_NONE).float()
-        return log
+    def episode_stats(self, reset: bool = True) -> dict[str, float]:
+        """The episodes that ended since the last reset of these sums (the trainer reads them once per
+        iteration; one host synchronisation): counts of ``episodes``, ``timeouts``, ``successes``,
+        ``failures``, ``nan_resets`` (worlds reset for NaN or explosion) and ``out_of_range``, and the
+        means over those episodes of ``success``, ``fail_frac``, ``final_pos_err`` [m] (clipped at twice
+        the fail radius), ``final_ori_err_deg`` and ``control_effort`` [s] (NaN when none ended)."""
+        with self._ordered():
+            v = dict(zip(EPISODE_SUMS, self._ep_sums.numpy().tolist()))
+            if reset:
+                self._ep_sums.zero_()
+        out = {k: int(round(v[k])) for k in EPISODE_SUMS[:6]}
+        n = out["episodes"]
+        mean = (lambda x: x / n) if n else (lambda x: math.nan)
+        out.update(success=mean(v["successes"]), fail_frac=mean(v["failures"]), final_pos_err=mean(v["final_pos_err"]),
+                   final_ori_err_deg=mean(v["final_ori_err_deg"]), control_effort=mean(v["control_effort"]))
+        return out
 
     # -- views for evaluation and tests ----------------------------------------------------
     def episode_results(self) -> dict[str, torch.Tensor]:

@@ -211,8 +211,10 @@ def _mean(values) -> float:
     import torch
 
     vals = [v.reshape(-1).float() if isinstance(v, torch.Tensor) else torch.tensor([float(v)]) for v in values]
-    vals = [v.cpu() for v in vals if v.numel()]
-    return float(torch.cat(vals).mean()) if vals else math.nan
+    vals = [v for v in vals if v.numel()]
+    if not vals:
+        return math.nan
+    return float(torch.cat([v.to(vals[0].device) for v in vals]).mean())  # one host synchronisation
 
 
 def _fmt_eta(seconds: float) -> str:
@@ -236,15 +238,16 @@ def _install_progress(runner, history: list, verbose: bool, print_fn, on_iterati
     def log(**kw):
         extras = logger.ep_extras
         pick = lambda key: [e[key] for e in extras if key in e]  # noqa: E731
+        ep = runner.env.episode_stats(reset=True)  # the episodes that ended in this iteration
         rec = {
             "it": int(kw["it"]),
             "step_reward": _mean(pick("Metrics/step_reward")),
             "pos_err": _mean(pick("Metrics/pos_err")),
-            "success": _mean(pick("Episode/success")),
-            "final_pos_err": _mean(pick("Episode/final_pos_err")),
-            "final_ori_err_deg": _mean(pick("Episode/final_ori_err_deg")),
-            "fail_frac": _mean(pick("Episode/fail_frac")),
-            "nan_resets": _mean(pick("Episode/nan_resets")) * len(pick("Episode/nan_resets")),
+            "success": ep["success"],
+            "final_pos_err": ep["final_pos_err"],
+            "final_ori_err_deg": ep["final_ori_err_deg"],
+            "fail_frac": ep["fail_frac"],
+            "nan_resets": ep["nan_resets"],
             "mean_return": statistics.mean(logger.rewbuffer) if len(logger.rewbuffer) else math.nan,
             "mean_episode_length": statistics.mean(logger.lenbuffer) if len(logger.lenbuffer) else math.nan,
             "collect_s": float(kw["collect_time"]),
@@ -254,6 +257,10 @@ def _install_progress(runner, history: list, verbose: bool, print_fn, on_iterati
         }
         it_s = rec["collect_s"] + rec["learn_s"]
         rec["env_steps_per_s"] = runner.cfg["num_steps_per_env"] * runner.env.num_envs / max(rec["collect_s"], 1e-9)
+        if logger.writer is not None:  # rsl-rl writes the per-step figures of extras["log"]; these are per episode
+            for key in ("success", "final_pos_err", "final_ori_err_deg", "fail_frac", "control_effort"):
+                if not math.isnan(ep[key]):
+                    logger.writer.add_scalar(f"Episode/{key}", ep[key], rec["it"])
         if verbose:
             original(**kw)
         else:
