@@ -504,3 +504,32 @@ def test_other_rsl_rl_major_version_is_refused_with_the_fix(monkeypatch):
     monkeypatch.setattr(importlib.metadata, "version", lambda name: "6.1.0")
     with pytest.raises(InputError, match=r"needs rsl-rl-lib 5\.x, found 6\.1\.0.*<6"):
         runner._runner_class()
+
+
+def test_fused_adam_swap_keeps_the_update_and_the_learning_rate():
+    """The trainer's CUDA swap to torch's fused Adam (checked here with the CPU fused kernel)."""
+    from types import SimpleNamespace
+
+    from corl_warp.train.runner import _use_fused_adam
+
+    torch.manual_seed(0)
+    nets = [torch.nn.Linear(5, 4), torch.nn.Linear(5, 4)]
+    nets[1].load_state_dict(nets[0].state_dict())
+    ref = torch.optim.Adam(nets[0].parameters(), lr=3e-3)
+    runner = SimpleNamespace(alg=SimpleNamespace(optimizer=torch.optim.Adam(nets[1].parameters(), lr=3e-3)))
+    _use_fused_adam(runner)
+    opt = runner.alg.optimizer
+    assert opt.defaults["fused"] and opt.param_groups[0]["lr"] == 3e-3
+    x = torch.randn(16, 5)
+    for k in range(5):
+        for o, net in ((ref, nets[0]), (opt, nets[1])):
+            for g in o.param_groups:  # rsl-rl's adaptive schedule writes the lr into the groups
+                g["lr"] = 3e-3 * (k + 1)
+            o.zero_grad()
+            (net(x) ** 2).mean().backward()
+            o.step()
+    for a, b in zip(nets[0].parameters(), nets[1].parameters()):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+    before = runner.alg.optimizer
+    _use_fused_adam(runner)
+    assert runner.alg.optimizer is before, "an optimizer already fused is kept"

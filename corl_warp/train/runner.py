@@ -207,6 +207,19 @@ def _runner_class():
     return Runner
 
 
+def _use_fused_adam(runner) -> None:
+    """On CUDA, rsl-rl's Adam as torch's fused kernel: the same update rule in one launch per step,
+    where the default steps each parameter tensor from the host (about 0.8 ms per mini-batch at
+    10,000 worlds, torch profiler). Other optimizers, and the CPU, are left as they are."""
+    import torch
+
+    opt = runner.alg.optimizer
+    if type(opt) is not torch.optim.Adam or opt.defaults.get("fused"):
+        return
+    groups = [{k: v for k, v in g.items() if k not in ("fused", "foreach")} for g in opt.param_groups]
+    runner.alg.optimizer = torch.optim.Adam(groups, fused=True)
+
+
 def _mean(values) -> float:
     import torch
 
@@ -386,6 +399,8 @@ def train(cfg: TrainConfig, model=None, print_fn=print, on_iteration=None) -> Tr
     quiet = contextlib.nullcontext() if cfg.verbose else contextlib.redirect_stdout(io.StringIO())
     with quiet:  # rsl-rl prints the networks here
         runner = _runner_class()(env, json.loads(json.dumps(train_cfg)), log_dir=str(out), device=device)
+    if str(device).startswith("cuda"):
+        _use_fused_adam(runner)  # before a resume loads the optimizer's state into it
     with contextlib.suppress(Exception):
         import corl_warp
 
