@@ -366,7 +366,14 @@ def test_short_ppo_run_learns_and_exports(model, tmp_path):
     assert sum(line.startswith("it ") for line in lines) == 20
     assert res.checkpoint.is_file() and (tmp_path / "run" / "model_10.pt").is_file()
     assert res.exported["jit"].is_file()
-    assert any(p.name.startswith("events.out.tfevents") for p in (tmp_path / "run").iterdir())
+    events = [p for p in (tmp_path / "run").iterdir() if p.name.startswith("events.out.tfevents")]
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(events[0]))
+    acc.Reload()
+    fails = acc.Scalars("Episode/fail_frac")  # per-episode figures, written by the trainer once per iteration
+    assert len(fails) >= 10 and all(0.0 <= e.value <= 1.0 for e in fails)
+    assert {"Metrics/step_reward", "Episode/final_pos_err", "Episode/success"} <= set(acc.Tags()["scalars"])
     # resume continues the iteration count
     cfg2 = TrainConfig(num_envs=64, iterations=1, out=str(tmp_path / "resumed"), resume=str(res.checkpoint),
                        device="cpu", obs_normalization=True, export=False)
