@@ -21,12 +21,18 @@ def setup_threads(device: str) -> None:
 def environment(device: str) -> dict:
     import numpy
     import torch
-    import warp as wp
 
+    info = {"device": device, "platform": platform.platform(), "python": platform.python_version(),
+            "torch": torch.__version__, "numpy": numpy.__version__}
+    try:
+        import warp as wp
+    except ImportError:  # the torch-only benchmarks (bench_ppo_host.py) run without Warp
+        cuda = str(device).startswith("cuda")
+        info["device_name"] = torch.cuda.get_device_name(device) if cuda else platform.processor() or "cpu"
+        return info
     wp.init()
     d = wp.get_device(device)
-    info = {"device": device, "device_name": d.name, "platform": platform.platform(), "python": platform.python_version(),
-            "warp": wp.config.version, "torch": torch.__version__, "numpy": numpy.__version__}
+    info.update(device_name=d.name, warp=wp.config.version)
     try:
         import newton
 

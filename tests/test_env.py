@@ -540,3 +540,25 @@ def test_fused_adam_swap_keeps_the_update_and_the_learning_rate():
     before = runner.alg.optimizer
     _use_fused_adam(runner)
     assert runner.alg.optimizer is before, "an optimizer already fused is kept"
+
+
+def test_ppo_settings_and_top_level_names_import_without_warp():
+    """corl_warp's top-level names load on first use, so the PPO settings (and bench_ppo_host.py)
+    work where Warp is absent; the names themselves still resolve."""
+    import subprocess
+    import sys
+
+    code = ("import sys; sys.modules['warp'] = None\n"
+            "from corl_warp.train.runner import TrainConfig, ppo_train_cfg\n"
+            "assert ppo_train_cfg(TrainConfig())['algorithm']['num_mini_batches'] == 4\n"
+            "import corl_warp; assert 'InputError' in dir(corl_warp); corl_warp.InputError\n"
+            "try:\n    corl_warp.Simulator\nexcept ImportError:\n    print('needs warp')\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "needs warp"
+    import corl_warp
+    from corl_warp.simulator import Simulator
+
+    assert corl_warp.Simulator is Simulator
+    with pytest.raises(AttributeError):
+        corl_warp.no_such_name  # noqa: B018
