@@ -2,7 +2,7 @@
 # The CUDA checks and GPU benchmarks (run on the GPU machine). Stages run in the order given, each
 # under its own time limit; the logs and the benchmarks' JSON end up in OUTDIR/results-<time>.tgz.
 #   usage: scripts/gpu_checks.sh OUTDIR STAGE...
-#   stages: tests[:PYTEST_K] | step | sdm | sdm-new (bf16 and held layer 1 only) | profile-sdm | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM[:SDM_MODE[:KEY=VALUE,...]]]]] | weights[:LIMIT_S]
+#   stages: tests[:PYTEST_K] | step | sdm | sdm-new (bf16 and held layer 1 only) | profile-sdm | ppo-host | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM[:SDM_MODE[:KEY=VALUE,...]]]]] | weights[:LIMIT_S]
 #   (weights: the reference SDM with the full default recipe, 200 epochs, resumable; the file is
 #   copied to OUTDIR/reference_sdm.pt when done)
 # Stage limits (s): tests 300 (170 cold before the bf16 test: kernel compilation), step 120 + 150, sdm 400 (each
@@ -48,6 +48,9 @@ for stage in "$@"; do
               timeout "${PROFILE_LIMIT:-300}" "$PY" -m pytest -q -s -rs tests/gpu -p no:cacheprovider \
                 -k "sdm_kernel_matches_torch and bf16" 2>&1 | tee -a "$out/gpu_tests.log"
             fi ;;
+    ppo-host) # rsl-rl's own cost per iteration (no physics; default vs fused Adam); needs no Warp
+            timeout 200 "$PY" benchmarks/bench_ppo_host.py --device cuda:0 --envs 4096 10000 2>&1 \
+              | grep -v Warning | tee "$out/bench_ppo_host.log" ;;
     train:*) IFS=: read -r _ envs iters every from mode sets <<< "$stage"
             use_new_weights
             timeout 540 "$PY" benchmarks/bench_train.py --device cuda:0 --envs "$envs" --iterations "${iters:-1200}" \
