@@ -12,17 +12,10 @@ Names are imported lazily (torch and rsl-rl are heavy).
 
 from __future__ import annotations
 
-import importlib
-
-__all__ = ["AUVPoseEnv", "PoseEnvConfig", "TrainConfig", "TrainResult", "train", "EvalConfig", "evaluate",
-           "reward_spec", "REWARDS", "payload_mass_properties"]
+from .._lazy import lazy_names
 
 _WHERE = {"AUVPoseEnv": "env", "PoseEnvConfig": "env", "TrainConfig": "runner", "TrainResult": "runner",
           "train": "runner", "EvalConfig": "evaluate", "evaluate": "evaluate", "reward_spec": "rewards",
           "REWARDS": "rewards", "payload_mass_properties": "randomization"}
-
-
-def __getattr__(name: str):
-    if name in _WHERE:
-        return getattr(importlib.import_module(f"{__name__}.{_WHERE[name]}"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__all__ = list(_WHERE)
+__getattr__, __dir__ = lazy_names(__name__, _WHERE)
