@@ -160,9 +160,17 @@ def test_step_logs_and_episode_stats_match_the_per_world_results(model):
     clip = 2.0 * env.config.fail_radius
     want = {"episodes": 0, "timeouts": 0, "successes": 0, "failures": 0, "pos": 0.0, "ori": 0.0, "effort": 0.0}
     env.episode_stats(reset=True)
+    tol_pos, tol_ori = env.config.success_pos, math.radians(env.config.success_ori_deg)
+    inside = torch.zeros(64, dtype=torch.int64)  # consecutive steps within both tolerances (host reference)
     for k in range(60):
         _, rew, done, extras = env.step(actions(64, seed=k) * 2.0 * still)
         log, res = extras["log"], env.episode_results()
+        ok = (env._err_pos_t <= tol_pos) & (env._err_ori_t <= tol_ori)
+        inside = torch.where(ok, inside + 1, torch.zeros_like(inside))
+        # the success rule: timed out, and within the tolerances over the last hold_steps steps
+        ended = res["done"]
+        torch.testing.assert_close(res["success"][ended], (res["time_out"] & (inside >= env.hold_steps))[ended])
+        inside[ended] = 0
         assert set(log) == {"Metrics/step_reward", "Metrics/pos_err", "Episode/nan_resets", "Episode/out_of_range"}
         torch.testing.assert_close(log["Metrics/step_reward"], rew.mean(), rtol=1e-5, atol=1e-6)
         torch.testing.assert_close(log["Metrics/pos_err"], env._err_pos_t.clamp(max=clip).mean(), rtol=1e-5, atol=1e-6)

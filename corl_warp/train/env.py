@@ -222,6 +222,7 @@ def post_step_kernel(kind: str):
         fail_radius: float,
         success_pos: float,
         success_ori: float,
+        hold_steps: int,
         spawn_radius: float,
         spawn_yaw: float,
         spawn_tilt: float,
@@ -255,7 +256,7 @@ def post_step_kernel(kind: str):
         term_pos: wp.array[float],
         term_ori: wp.array[float],
         term_effort: wp.array[float],
-        term_hold: wp.array[wp.int32],
+        term_success: wp.array[wp.bool],
     ):
         i = wp.tid()
         x = wp.vec3(state[i, 0], state[i, 1], state[i, 2])
@@ -296,7 +297,7 @@ def post_step_kernel(kind: str):
             term_pos[i] = d
             term_ori[i] = e_ori
             term_effort[i] = eff
-            term_hold[i] = wp.int32(h)
+            term_success[i] = to and h >= hold_steps  # the one success rule: held to the end
             spawn_world(i, seed, spawn_radius, spawn_yaw, spawn_tilt, goal_yaw, dr_vol, dr_cob, has_dr, vol0, cob0,
                         state, goal_pos, goal_quat, volume, cob)
             mask[i] = 1
@@ -340,6 +341,11 @@ STEP_STATS = ("Metrics/step_reward", "Metrics/pos_err", "Episode/nan_resets", "E
 #: sums over the episodes that ended since the last :meth:`AUVPoseEnv.episode_stats` reset
 EPISODE_SUMS = ("episodes", "timeouts", "successes", "failures", "nan_resets", "out_of_range", "final_pos_err",
                 "final_ori_err_deg", "control_effort")
+#: EPISODE_SUMS counts (the first six) and the rest: positions named for the kernel below
+EPISODE_COUNTS = EPISODE_SUMS[:6]
+_ST_REWARD, _ST_POS_ERR, _ST_NAN, _ST_RANGE = (wp.constant(STEP_STATS.index(k)) for k in STEP_STATS)
+(_ES_EPISODES, _ES_TIMEOUTS, _ES_SUCCESSES, _ES_FAILURES, _ES_NAN, _ES_RANGE, _ES_POS, _ES_ORI,
+ _ES_EFFORT) = (wp.constant(EPISODE_SUMS.index(k)) for k in EPISODE_SUMS)
 
 
 @wp.kernel
@@ -352,8 +358,7 @@ def step_stats_kernel(
     term_pos: wp.array[float],
     term_ori: wp.array[float],
     term_effort: wp.array[float],
-    term_hold: wp.array[wp.int32],
-    hold_steps: int,
+    term_success: wp.array[wp.bool],
     pos_clip: float,
     inv_n: float,
     # Out: this step's STEP_STATS (zeroed before the launch), and the EPISODE_SUMS (accumulated)
@@ -361,26 +366,27 @@ def step_stats_kernel(
     sums: wp.array[wp.float64],
 ):
     i = wp.tid()
-    wp.atomic_add(step, 0, rew[i] * inv_n)
-    wp.atomic_add(step, 1, wp.min(err_pos[i], pos_clip) * inv_n)
+    one = wp.float64(1.0)
+    wp.atomic_add(step, _ST_REWARD, rew[i] * inv_n)
+    wp.atomic_add(step, _ST_POS_ERR, wp.min(err_pos[i], pos_clip) * inv_n)
     code = fail_code[i]
     if code == FAIL_UNHEALTHY:
-        wp.atomic_add(step, 2, 1.0)
-        wp.atomic_add(sums, 4, wp.float64(1.0))
+        wp.atomic_add(step, _ST_NAN, 1.0)
+        wp.atomic_add(sums, _ES_NAN, one)
     if code == FAIL_RANGE:
-        wp.atomic_add(step, 3, 1.0)
-        wp.atomic_add(sums, 5, wp.float64(1.0))
+        wp.atomic_add(step, _ST_RANGE, 1.0)
+        wp.atomic_add(sums, _ES_RANGE, one)
     if done[i]:
-        wp.atomic_add(sums, 0, wp.float64(1.0))
+        wp.atomic_add(sums, _ES_EPISODES, one)
         if time_out[i]:
-            wp.atomic_add(sums, 1, wp.float64(1.0))
-            if term_hold[i] >= hold_steps:
-                wp.atomic_add(sums, 2, wp.float64(1.0))
+            wp.atomic_add(sums, _ES_TIMEOUTS, one)
+        if term_success[i]:
+            wp.atomic_add(sums, _ES_SUCCESSES, one)
         if code != FAIL_NONE:
-            wp.atomic_add(sums, 3, wp.float64(1.0))
-        wp.atomic_add(sums, 6, wp.float64(wp.min(term_pos[i], pos_clip)))
-        wp.atomic_add(sums, 7, wp.float64(wp.degrees(term_ori[i])))
-        wp.atomic_add(sums, 8, wp.float64(term_effort[i]))
+            wp.atomic_add(sums, _ES_FAILURES, one)
+        wp.atomic_add(sums, _ES_POS, wp.float64(wp.min(term_pos[i], pos_clip)))
+        wp.atomic_add(sums, _ES_ORI, wp.float64(wp.degrees(term_ori[i])))
+        wp.atomic_add(sums, _ES_EFFORT, wp.float64(term_effort[i]))
 
 
 # -- the env -------------------------------------------------------------------------------
@@ -433,7 +439,7 @@ class AUVPoseEnv(VecEnv):
             self._term_pos = z(n)
             self._term_ori = z(n)
             self._term_effort = z(n)
-            self._term_hold = z(n, dtype=wp.int32)
+            self._term_success = z(n, dtype=wp.bool)
             self._obs = z(n, NUM_OBS)
             self._step_stats = z(len(STEP_STATS))
             self._ep_sums = z(len(EPISODE_SUMS), dtype=wp.float64)
@@ -444,7 +450,7 @@ class AUVPoseEnv(VecEnv):
         self._rew_t, self._done_t, self._time_out_t = t(self._rew), t(self._done), t(self._time_out)
         self._fail_code_t, self._err_pos_t, self._err_ori_t = t(self._fail_code), t(self._err_pos), t(self._err_ori)
         self._term_pos_t, self._term_ori_t = t(self._term_pos), t(self._term_ori)
-        self._term_effort_t, self._term_hold_t = t(self._term_effort), t(self._term_hold)
+        self._term_effort_t, self._term_success_t = t(self._term_effort), t(self._term_success)
         self._obs_t = t(self._obs)
         self._step_stats_t = t(self._step_stats)
         self._coeffs = self.reward.warp_coeffs()
@@ -555,17 +561,18 @@ class AUVPoseEnv(VecEnv):
             sim.read_states(self._state)
             wp.launch(self._post_kernel, dim=n, device=self.device,
                       inputs=[seed, self._coeffs, c.dt, self.max_episode_length, c.fail_radius, c.success_pos,
-                              math.radians(c.success_ori_deg), *self._task_args(), sim.commands, sim.bad_step],
+                              math.radians(c.success_ori_deg), self.hold_steps, *self._task_args(), sim.commands,
+                              sim.bad_step],
                       outputs=[self._state, self._goal_pos, self._goal_quat, self._volume, self._cob, self._ep_len,
                                self._hold, self._effort, self._rew, self._done, self._time_out, self._fail_code,
                                self._err_pos, self._err_ori, self._mask, self._term_pos, self._term_ori,
-                               self._term_effort, self._term_hold])
+                               self._term_effort, self._term_success])
             sim.write_states(self._state, self._mask)
             self._observe()
             self._step_stats.zero_()
             wp.launch(step_stats_kernel, dim=n, device=self.device,
                       inputs=[self._rew, self._err_pos, self._fail_code, self._done, self._time_out, self._term_pos,
-                              self._term_ori, self._term_effort, self._term_hold, self.hold_steps,
+                              self._term_ori, self._term_effort, self._term_success,
                               2.0 * c.fail_radius, 1.0 / n], outputs=[self._step_stats, self._ep_sums])
         stats = self._step_stats_t.clone()  # fresh: rsl-rl keeps every step's log until the iteration ends
         extras = {"time_outs": self._time_out_t.clone(), "log": {k: stats[j] for j, k in enumerate(STEP_STATS)}}
@@ -583,7 +590,7 @@ class AUVPoseEnv(VecEnv):
             v = dict(zip(EPISODE_SUMS, self._ep_sums.numpy().tolist()))
             if reset:
                 self._ep_sums.zero_()
-        out = {k: int(round(v[k])) for k in EPISODE_SUMS[:6]}
+        out = {k: int(round(v[k])) for k in EPISODE_COUNTS}
         n = out["episodes"]
         mean = (lambda x: x / n) if n else (lambda x: math.nan)
         out.update(success=mean(v["successes"]), fail_frac=mean(v["failures"]), final_pos_err=mean(v["final_pos_err"]),
@@ -597,7 +604,7 @@ class AUVPoseEnv(VecEnv):
         return {"done": self._done_t.clone(), "time_out": self._time_out_t.clone(),
                 "pos_err": self._term_pos_t.clone(), "ori_err": self._term_ori_t.clone(),
                 "effort": self._term_effort_t.clone(),
-                "success": self._time_out_t & (self._term_hold_t >= self.hold_steps),
+                "success": self._term_success_t.clone(),
                 "fail_code": self._fail_code_t.clone()}
 
     def goal_poses(self) -> tuple[np.ndarray, np.ndarray]:
