@@ -10,9 +10,6 @@ trainer uses on CUDA, in one run. Needs torch and rsl-rl only (no Warp).
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
-import json
 import statistics
 import sys
 from pathlib import Path
@@ -52,16 +49,12 @@ def null_env(num_envs: int, device: str, num_obs: int = 17, num_actions: int = 6
 def run(envs: int, device: str, iterations: int, fused: bool) -> dict:
     import torch
 
-    from corl_warp.train.runner import TrainConfig, _runner_class, _use_fused_adam, ppo_train_cfg
+    from corl_warp.train.runner import TrainConfig, make_runner, ppo_train_cfg
 
     settings, _ = main_job_settings()
     cfg = TrainConfig(num_envs=envs, iterations=iterations, device=device, **settings)
     torch.manual_seed(0)
-    with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the networks here
-        runner = _runner_class()(null_env(envs, device), json.loads(json.dumps(ppo_train_cfg(cfg))), log_dir=None,
-                                 device=device)
-    if fused:
-        _use_fused_adam(runner)
+    runner = make_runner(null_env(envs, device), ppo_train_cfg(cfg), None, device, fused_adam=fused)
     times = []
     original = runner.logger.log
 

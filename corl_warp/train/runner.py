@@ -220,6 +220,18 @@ def _use_fused_adam(runner) -> None:
     runner.alg.optimizer = torch.optim.Adam(groups, fused=True)
 
 
+def make_runner(env, train_cfg: dict, log_dir: str | None, device: str, verbose: bool = False,
+                fused_adam: bool | None = None):
+    """rsl-rl's runner (atomic checkpoints) for ``env`` with ``train_cfg`` (:func:`ppo_train_cfg`);
+    ``fused_adam`` (default: on CUDA) swaps in torch's fused Adam, before any resume loads its state."""
+    quiet = contextlib.nullcontext() if verbose else contextlib.redirect_stdout(io.StringIO())
+    with quiet:  # rsl-rl prints the networks here
+        runner = _runner_class()(env, json.loads(json.dumps(train_cfg)), log_dir=log_dir, device=device)
+    if str(device).startswith("cuda") if fused_adam is None else fused_adam:
+        _use_fused_adam(runner)
+    return runner
+
+
 def _mean(values) -> float:
     import torch
 
@@ -396,11 +408,7 @@ def train(cfg: TrainConfig, model=None, print_fn=print, on_iteration=None) -> Tr
          "env": env.cfg, "effects": model.effect_names, "device": device, "obs": list(_obs_names()),
          "rsl_rl": train_cfg}, indent=2, default=str) + "\n")
 
-    quiet = contextlib.nullcontext() if cfg.verbose else contextlib.redirect_stdout(io.StringIO())
-    with quiet:  # rsl-rl prints the networks here
-        runner = _runner_class()(env, json.loads(json.dumps(train_cfg)), log_dir=str(out), device=device)
-    if str(device).startswith("cuda"):
-        _use_fused_adam(runner)  # before a resume loads the optimizer's state into it
+    runner = make_runner(env, train_cfg, str(out), device, cfg.verbose)
     with contextlib.suppress(Exception):
         import corl_warp
 
