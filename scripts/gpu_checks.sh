@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The CUDA checks and GPU benchmarks (run on the GPU machine). Stages run in the order given, each
-# under its own time limit; the logs and the benchmarks' JSON end up in OUTDIR/results-<time>.tgz.
+# under its own time limit; the logs and the benchmarks' JSON are written straight into OUTDIR/run-<time>/
+# (so a call stopped by its time limit, or a machine taken back, still returns what was printed).
 #   usage: scripts/gpu_checks.sh OUTDIR STAGE...
 #   stages: tests[:PYTEST_K] | step | sdm | sdm-new (bf16 and held layer 1 only) | profile-sdm | ppo-host | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM[:SDM_MODE[:KEY=VALUE,...]]]]] | weights[:LIMIT_S]
 #   (weights: the reference SDM with the full default recipe, 200 epochs, resumable; the file is
@@ -10,7 +11,7 @@
 # stages inside its 600 s.
 set -uo pipefail
 dest=${1:?out dir}; shift
-out=/tmp/gpu_checks/$(date +%H%M%S)
+out=$dest/run-$(date +%H%M%S)
 mkdir -p "$out" "$dest"
 export PYTHONUNBUFFERED=1
 PY=${PY:-$(command -v python || command -v python3)}
@@ -55,7 +56,7 @@ for stage in "$@"; do
             use_new_weights
             timeout 540 "$PY" benchmarks/bench_train.py --device cuda:0 --envs "$envs" --iterations "${iters:-1200}" \
               --eval-every "${every:-25}" --eval-from "${from:-0}" --sdm-mode "${mode:-baked}" --episodes 1000 ${sets:+--set ${sets//,/ }} \
-              2>&1 | awk '/^it /{n++; if (n%50) next} {print}' | tee "$out/bench_train_$envs.log" ;;
+              2>&1 | awk '/^it /{n++; if (n%50) next} {print; fflush()}' | tee "$out/bench_train_$envs.log" ;;
     weights|weights:*) lim=${stage#weights}; lim=${lim#:}; mkdir -p /tmp/ref; t0=$SECONDS
             timeout "${lim:-540}" "$PY" -m corl_warp.cli --device cuda:0 sdm train --linear assets/data/linear.parquet \
               --angular assets/data/angular.parquet --out /tmp/ref/reference_sdm.pt --no-progress 2>&1 | tail -30
@@ -66,9 +67,7 @@ for stage in "$@"; do
             [ -f /tmp/ref/reference_sdm.pt ] && cp /tmp/ref/reference_sdm.pt "$dest/" ;;
     *) echo "unknown stage $stage" ;;
   esac
-  # bundle after every stage: a call stopped by its own time limit still returns what it finished
   cp benchmarks/results/*cuda*.json "$out/" 2>/dev/null
-  tar -C "$out" -czf "$dest/results-$(basename "$out").tgz" .
 done
-ls -la "$dest"
+ls -la "$out"
 exit 0
