@@ -67,7 +67,7 @@ for stage in "$@"; do
             [ -f /tmp/ref/reference_sdm.pt ] && cp /tmp/ref/reference_sdm.pt "$dest/" ;;
     *) echo "unknown stage $stage" ;;
   esac
-  cp benchmarks/results/*cuda*.json "$out/" 2>/dev/null
+  find benchmarks/results -name '*cuda*.json' -newer "$out/gpu.txt" -exec cp {} "$out/" \;  # this run's JSON
 done
 ls -la "$out"
 exit 0
