@@ -338,14 +338,18 @@ def observation_kernel(
 
 #: per-step figures of ``extras["log"]`` (reduced on the device: no host synchronisation in the rollout)
 STEP_STATS = ("Metrics/step_reward", "Metrics/pos_err", "Episode/nan_resets", "Episode/out_of_range")
-#: sums over the episodes that ended since the last :meth:`AUVPoseEnv.episode_stats` reset
-EPISODE_SUMS = ("episodes", "timeouts", "successes", "failures", "nan_resets", "out_of_range", "final_pos_err",
-                "final_ori_err_deg", "control_effort")
-#: EPISODE_SUMS counts (the first six) and the rest: positions named for the kernel below
-EPISODE_COUNTS = EPISODE_SUMS[:6]
-_ST_REWARD, _ST_POS_ERR, _ST_NAN, _ST_RANGE = (wp.constant(STEP_STATS.index(k)) for k in STEP_STATS)
-(_ES_EPISODES, _ES_TIMEOUTS, _ES_SUCCESSES, _ES_FAILURES, _ES_NAN, _ES_RANGE, _ES_POS, _ES_ORI,
- _ES_EFFORT) = (wp.constant(EPISODE_SUMS.index(k)) for k in EPISODE_SUMS)
+#: sums over the episodes that ended since the last :meth:`AUVPoseEnv.episode_stats` reset: counts,
+#: then the figures whose means it reports
+EPISODE_COUNTS = ("episodes", "timeouts", "successes", "failures", "nan_resets", "out_of_range")
+EPISODE_SUMS = EPISODE_COUNTS + ("final_pos_err", "final_ori_err_deg", "control_effort")
+# each slot's position, looked up by name, for the kernel below
+_ST_REWARD, _ST_POS_ERR, _ST_NAN, _ST_RANGE = (
+    wp.constant(STEP_STATS.index(k))
+    for k in ("Metrics/step_reward", "Metrics/pos_err", "Episode/nan_resets", "Episode/out_of_range"))
+_ES_EPISODES, _ES_TIMEOUTS, _ES_SUCCESSES, _ES_FAILURES, _ES_NAN, _ES_RANGE, _ES_POS, _ES_ORI, _ES_EFFORT = (
+    wp.constant(EPISODE_SUMS.index(k))
+    for k in ("episodes", "timeouts", "successes", "failures", "nan_resets", "out_of_range", "final_pos_err",
+              "final_ori_err_deg", "control_effort"))
 
 
 @wp.kernel
