@@ -227,7 +227,9 @@ def make_runner(env, train_cfg: dict, log_dir: str | None, device: str, verbose:
     quiet = contextlib.nullcontext() if verbose else contextlib.redirect_stdout(io.StringIO())
     with quiet:  # rsl-rl prints the networks here
         runner = _runner_class()(env, json.loads(json.dumps(train_cfg)), log_dir=log_dir, device=device)
-    if str(device).startswith("cuda") if fused_adam is None else fused_adam:
+    if fused_adam is None:
+        fused_adam = str(device).startswith("cuda")
+    if fused_adam:
         _use_fused_adam(runner)
     return runner
 
