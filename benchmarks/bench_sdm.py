@@ -49,7 +49,8 @@ def main() -> None:
     wp.config.log_level = wp.LOG_WARNING
     setup_threads(args.device)
     from corl_warp import Simulator, model_from_effects
-    from corl_warp.kernels import sdm as sdm_kernels
+    from corl_warp.effects.sdm import SDMLaunch
+    from corl_warp.effects.sdm_torch import torch_layers, torch_mlp
     from corl_warp.simulator import identity_states
 
     dev = wp.get_device(args.device)
@@ -59,7 +60,8 @@ def main() -> None:
     for n in args.worlds:
         rng = np.random.default_rng(0)
         nu = np.concatenate([rng.uniform(-1, 1, (n, 3)), rng.uniform(-1.5, 1.5, (n, 3))], 1).astype(np.float32)
-        default_tile = (*sdm_kernels.TILE["cuda"], sdm_kernels.CUDA_BLOCK_DIM, int(sdm_kernels.HOLD_LAYER1["cuda"]))
+        default = SDMLaunch.default(dev)
+        default_tile = (*default.tile, default.block_dim, int(default.hold_layer1))
         if dev.is_cuda:
             paths = [("warp_fused", "mlp", prec, default_tile) for prec in dict.fromkeys(["fp32", *args.precisions])]
             paths.append(("warp_baked", "baked", "fp32", None))
@@ -73,22 +75,19 @@ def main() -> None:
         folded = None
         outputs = {}
         for name, mode, prec, tile in paths:
-            if tile is not None:
-                sdm_kernels.TILE["cuda"], sdm_kernels.CUDA_BLOCK_DIM = tile[:3], tile[3]
-                sdm_kernels.HOLD_LAYER1["cuda"] = bool(tile[4])
             try:
                 m = model_from_effects([("sdm", {"weights": args.weights, "mode": mode, "precision": prec})])
+                eff = m.effect("sdm")
+                if tile is not None:
+                    eff.set_launch(SDMLaunch(tile[:3], tile[3], bool(tile[4])))
                 sim = Simulator(m, num_worlds=n, device=args.device, check_every=0)
                 sim.set_states(identity_states(n, nu))
-                eff = m.effect("sdm")
                 folded = eff.folded
-                t = timed(lambda: eff.apply(sim, sim.state_0), args.device, args.repeat)
+                t = timed(lambda: eff.apply(sim.newton_model, sim.state_0, sim.hydro_params), args.device,
+                          args.repeat)
             except Exception as e:  # a tile configuration that does not fit (shared memory) and the like
                 print(f"{name} {prec} tile {tile}: failed ({type(e).__name__}: {str(e)[:200]})", flush=True)
                 continue
-            finally:
-                sdm_kernels.TILE["cuda"], sdm_kernels.CUDA_BLOCK_DIM = default_tile[:3], default_tile[3]
-                sdm_kernels.HOLD_LAYER1["cuda"] = bool(default_tile[4])
             row = {"path": name, "precision": prec, "worlds": n, "ms": 1e3 * t}
             if mode == "mlp" and dev.is_cuda:
                 row["tile"] = list(tile)
@@ -99,21 +98,12 @@ def main() -> None:
         x = torch.from_numpy(nu).to(tdev)
         for prec in (["fp32", "tf32", "bf16"] if dev.is_cuda else ["fp32"]):
             dtype = torch.bfloat16 if prec == "bf16" else torch.float32
-            nets = [[(torch.from_numpy(w).to(tdev, dtype), torch.from_numpy(b).to(tdev, dtype))
-                     for w, b in zip(net.weights_t, net.biases)] for net in (folded.lin, folded.ang)]
+            nets = [torch_layers(net, tdev, dtype) for net in (folded.lin, folded.ang)]
             xs = x.to(dtype)
 
             def fwd():
                 with torch.inference_mode():
-                    out = None
-                    for k, layers in enumerate(nets):
-                        h = xs[:, 3 * k:3 * k + 3]
-                        for j, (w, b) in enumerate(layers):
-                            h = torch.addmm(b, h, w)
-                            if j < len(layers) - 1:
-                                h = torch.relu(h)
-                        out = h if out is None else out + h
-                    return out
+                    return torch_mlp(nets[0], xs[:, :3]) + torch_mlp(nets[1], xs[:, 3:])
 
             torch.backends.cuda.matmul.allow_tf32 = prec == "tf32"
             t = timed(fwd, args.device, args.repeat)

@@ -71,7 +71,7 @@ def main() -> None:
                 pol = torch.nn.Sequential(torch.nn.Linear(17, 64), torch.nn.ELU(), torch.nn.Linear(64, 64),
                                           torch.nn.ELU(), torch.nn.Linear(64, 6)).to(tdev)
                 states = wp.to_torch(sim.state_buffer)
-                cmds = wp.to_torch(sim.commands)
+                cmds = wp.to_torch(sim.control.commands)
 
                 def with_policy():
                     for _ in range(args.steps):

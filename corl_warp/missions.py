@@ -31,10 +31,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError
+from .rotations import quat_conj, quat_mul, quat_rotate_inv, yaw_quat
+from .thrust import thrust_to_command
 
 __all__ = ["Waypoint", "Pattern", "Segment", "MissionResult", "Mission", "tank_box", "field_u", "make_pattern",
            "PATTERNS", "OBS_SIZE", "observation", "observations", "orientation_error", "reached", "track",
-           "segment_metrics", "cross_track", "control_effort", "yaw_quat", "PDController"]
+           "segment_metrics", "cross_track", "control_effort", "PDController"]
 
 OBS_SIZE = 17
 TANK_SIDE = 1.7  # [m]
@@ -43,18 +45,6 @@ TANK_ANG_TOL = np.deg2rad(25.0)  # [rad]
 FIELD_SIDE = 4.0  # [m]
 FIELD_POS_TOL = 0.5  # [m]
 SEGMENT_TIMEOUT = 60.0  # [s] a segment not finished by then counts as not reached; the mission moves on
-
-
-def yaw_quat(yaw: float) -> np.ndarray:
-    """Level orientation with heading ``yaw`` [rad] about world z, as xyzw."""
-    return np.array([0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)])
-
-
-def _rotate_inv(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """R(q)^T v for quaternions q (..., 4) xyzw and vectors v (..., 3)."""
-    u, w = -q[..., :3], q[..., 3:4]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
 
 
 def orientation_error(q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:
@@ -154,7 +144,7 @@ def observations(goal_pos: np.ndarray, goal_quat: np.ndarray, states: np.ndarray
     """(N, 17) float32 policy observations from goals (N, 3), (N, 4) and states (N, 13)."""
     states = np.atleast_2d(states)
     q = states[:, 3:7]
-    off = _rotate_inv(q, np.atleast_2d(goal_pos) - states[:, 0:3])
+    off = quat_rotate_inv(q, np.atleast_2d(goal_pos) - states[:, 0:3])
     gq = np.broadcast_to(goal_quat, q.shape)
     # the same sign convention as the training env (corl_warp.train.env): qw >= 0
     gq = np.where(gq[:, 3:4] < 0, -gq, gq)
@@ -318,8 +308,7 @@ class PDController:
         obs = np.atleast_2d(obs).astype(float)
         qt, q, v, w, off = obs[:, 0:4], obs[:, 4:8], obs[:, 8:11], obs[:, 11:14], obs[:, 14:17]
         # attitude error in the body frame: q_err = q^-1 * q_t, rotation vector ~ 2 sign(w) vec(q_err)
-        qi = np.concatenate([-q[:, :3], q[:, 3:]], axis=1)
-        qe = _quat_mul(qi, qt)
+        qe = quat_mul(quat_conj(q), qt)
         rot = 2.0 * np.sign(qe[:, 3:4] + 1e-12) * qe[:, :3]
         f = self.kp[:3] * off - self.kd[:3] * v
         m = self.kp[3:] * rot - self.kd[3:] * w
@@ -329,21 +318,4 @@ class PDController:
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         thrust = self.wrench(obs) @ self.pinv.T
-        return thrust_to_command(self.vehicle, thrust)
-
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return np.stack([aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz], axis=-1)
-
-
-def thrust_to_command(vehicle, thrust: np.ndarray) -> np.ndarray:
-    """Invert the thrust curve (spec/vehicle.md): thrust [N] (N, T) -> commands in [-1, 1]."""
-    thrust = np.atleast_2d(thrust)
-    mx = np.where(thrust >= 0, vehicle.thruster_max_fwd, vehicle.thruster_max_rev)
-    s = np.clip(np.abs(thrust) / mx, 0.0, 1.0) ** (1.0 / vehicle.thruster_exponent)
-    db = vehicle.thruster_dead_band
-    a = np.where(s > 0, db + (1 - db) * s, 0.0)
-    return (np.sign(thrust) * a).astype(np.float32)
+        return thrust_to_command(self.vehicle, thrust).astype(np.float32)

@@ -1,6 +1,6 @@
 """Hydrodynamic models: a vehicle plus an ordered list of effects, read from TOML model files.
 
-Format (shared/spec/effects.md)::
+Format (docs/spec/effects.md)::
 
     vehicle = "assets/usd/reference_auv.usda"   # relative to the model file, the cwd or the package
 
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .effects import Effect, make_effect
+from .effects import EFFECTS, Effect, make_effect
 from .errors import InputError
 from .io.atomic import atomic_write_text
 from .vehicle import REFERENCE_VEHICLE, Vehicle, load_vehicle, resolve_asset
@@ -181,9 +181,6 @@ def load_model(path: str | Path) -> HydroModel:
 
 def _resolve_paths(name: str, values: dict, model_path: Path, where: str, line, k: int) -> dict:
     """File parameters (e.g. SDM weights) are found relative to the model file, the cwd or the package."""
-    from .effects import EFFECTS, _load_builtin_effects
-
-    _load_builtin_effects()
     cls = EFFECTS.get(name)
     if cls is None:
         return values

@@ -2,7 +2,7 @@
 
 Nothing about a vehicle is hard-coded in the library: every figure comes from the USD
 (attribute vocabulary in :mod:`corl_warp.scenes.authoring`). Frames and units follow
-shared/spec/vehicle.md: SI, body frame x forward / y left / z up.
+docs/spec/vehicle.md: SI, body frame x forward / y left / z up.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .rotations import quat_to_matrix
 
 __all__ = ["Vehicle", "load_vehicle", "resolve_asset", "REFERENCE_VEHICLE"]
 
@@ -132,7 +133,7 @@ def load_vehicle(path: str | Path) -> Vehicle:
     R = np.eye(3)
     if axes is not None:
         q = np.array([axes.GetImaginary()[0], axes.GetImaginary()[1], axes.GetImaginary()[2], axes.GetReal()])
-        R = _quat_to_matrix(q / np.linalg.norm(q))
+        R = quat_to_matrix(q)
     inertia = R @ np.diag(diag) @ R.T
     com = _vec(_attr(body, "physics:centerOfMass", where), 3, where, "physics:centerOfMass")
     volume = _positive(_attr(body, "corl:volume", where), where, "corl:volume")
@@ -183,11 +184,3 @@ def load_vehicle(path: str | Path) -> Vehicle:
         hull_vertices=verts, hull_faces=idx.reshape(-1, 3),
     )
 
-
-def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    x, y, z, w = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])

@@ -158,7 +158,7 @@ def test_thruster_lag_first_order(vehicle):
     thrust = []
     for _ in range(20):
         sim.step()
-        thrust.append(sim.thrust.numpy()[0, 0])
+        thrust.append(sim.control.thrust.numpy()[0, 0])
     t = dt * np.arange(1, 21)
     np.testing.assert_allclose(thrust, 51.5 * (1 - np.exp(-t / tau)), rtol=1e-4)
 

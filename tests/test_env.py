@@ -345,9 +345,9 @@ def test_payload_parallel_axis(vehicle):
 def test_payload_in_env(model):
     env = make_env(model, n=4, payload_mass=0.907, dr_volume_frac=0.0, dr_cob_radius=0.0, spawn_tilt_range=0.0)
     mp = env.mass_properties
-    np.testing.assert_allclose(env.sim.model.body_mass.numpy(), 25.90 + 0.907, rtol=1e-6)
-    np.testing.assert_allclose(env.sim.model.body_com.numpy(), np.tile(mp.com, (4, 1)), atol=1e-7)
-    np.testing.assert_allclose(env.sim.model.body_inertia.numpy(), np.tile(mp.inertia, (4, 1, 1)), rtol=1e-6)
+    np.testing.assert_allclose(env.sim.newton_model.body_mass.numpy(), 25.90 + 0.907, rtol=1e-6)
+    np.testing.assert_allclose(env.sim.newton_model.body_com.numpy(), np.tile(mp.com, (4, 1)), atol=1e-7)
+    np.testing.assert_allclose(env.sim.newton_model.body_inertia.numpy(), np.tile(mp.inertia, (4, 1, 1)), rtol=1e-6)
     assert mp.com[0] == pytest.approx(-0.35 * 0.907 / 26.807)
     vol, cob = env.buoyancy_values()
     np.testing.assert_allclose(cob, mp.cob_from_com, atol=1e-7)

@@ -4,7 +4,7 @@ import numpy as np
 
 import reference as ref
 from corl_warp import Simulator, model_from_effects
-from corl_warp.kernels.hull_drag import ellipsoid_added_mass, hull_panels
+from corl_warp.effects.hull_drag import ellipsoid_added_mass, hull_panels
 
 
 def numpy_hull_drag(nu, vehicle, cp=1.0, cb=0.6, cf=0.005, k_pot=0.7):

@@ -7,7 +7,9 @@ import pytest
 
 from corl_warp.missions import (FIELD_POS_TOL, TANK_ANG_TOL, TANK_POS_TOL, Mission, PDController, control_effort,
                                 cross_track, field_u, make_pattern, observation, orientation_error, reached,
-                                tank_box, thrust_to_command, track, yaw_quat)
+                                tank_box, track)
+from corl_warp.rotations import yaw_quat
+from corl_warp.thrust import thrust_curve, thrust_to_command
 
 TOL = 1e-9
 
@@ -174,14 +176,13 @@ def test_metric_helpers():
 
 def test_pd_stand_in_and_thrust_inverse():
     from corl_warp.vehicle import REFERENCE_VEHICLE, load_vehicle, resolve_asset
-    from corl_warp.viewer.core import command_to_thrust
 
     v = load_vehicle(resolve_asset(REFERENCE_VEHICLE))
     w = tank_box().waypoints[0]
     at_goal = np.r_[w.position, w.quat, np.zeros(6)]
     assert np.allclose(PDController(v)(observation(w, at_goal)), 0.0)
     thrust = np.array([[-40.2, -10.0, 0.0, 1.0, 20.0, 51.5]])
-    assert np.allclose(command_to_thrust(v, thrust_to_command(v, thrust)), thrust, atol=1e-4)
+    assert np.allclose(thrust_curve(v, thrust_to_command(v, thrust)), thrust, atol=1e-4)
     # ahead of the vehicle -> both drive thrusters push forward
     behind = at_goal.copy()
     behind[0:3] -= 1.0 * np.array([np.cos(yaw_of(w.quat)), np.sin(yaw_of(w.quat)), 0])

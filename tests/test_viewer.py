@@ -262,7 +262,7 @@ def test_simulator_accepts_scene_builder():
 
     wp.config.quiet = True
     sim = Simulator(model_from_effects(["buoyancy"]), 2, device="cpu", scene_builder=load_scene("tank"))
-    sw = sim.model.shape_world.numpy()
+    sw = sim.newton_model.shape_world.numpy()
     assert (sw == -1).sum() == len(load_scene("tank").corl_scene.meshes)
     sim.step(2)
     assert sim.states().shape == (2, 13)

@@ -27,7 +27,8 @@ from typing import Callable
 import numpy as np
 
 from ..sysid.fit import FORCING_MIN, _added_mass_regressors, _label, _wrench_regressors
-from ..sysid.replay import AXES, coriolis_terms, rotation_matrices
+from ..rotations import quat_to_matrix
+from ..sysid.replay import AXES, coriolis_terms
 from .weak import WeakForm, _wrench_roles, param_array, param_value
 
 __all__ = ["VOCABULARY", "NUISANCE", "LINEAR", "NONLINEAR", "Group", "build_groups", "fit_nonlinear",
@@ -124,7 +125,7 @@ def build_groups(wf: WeakForm, model, states: np.ndarray | None = None, effects=
     """Groups of every effect in ``effects`` for ``model`` on ``states`` (default: the measured ones).
     ``sigma_att`` [rad]: the attitude noise, below :data:`TILT_MIN` times which the roll/pitch is no signal."""
     states = wf.states if states is None else states
-    R = wf.R if states is wf.states else rotation_matrices(states[:, 3:7])
+    R = wf.R if states is wf.states else quat_to_matrix(states[:, 3:7])
     nu = states[:, 7:13]
     nu_r = relative_velocity(model, states, R)
     vehicle = model.vehicle
@@ -219,7 +220,7 @@ def forcing_ratio(wf: WeakForm, model, states: np.ndarray, device=None) -> np.nd
 
     vehicle = model.vehicle
     sim = wf.simulator(model, device)
-    R = wf.R if states is wf.states else rotation_matrices(states[:, 3:7])
+    R = wf.R if states is wf.states else quat_to_matrix(states[:, 3:7])
     static = _wrench_roles(sim, states, ("hydrostatic",))
     static[:, :3] += -vehicle.mass * vehicle.gravity * R[:, 2, :]
     tau_lag = param_value(model, "thruster_lag", "tau_lag", 0.0)
@@ -239,11 +240,11 @@ def _current_group(wf: WeakForm, model, states, R, status, base, device) -> Grou
     has_drag = any(e.role == "hydrodynamic" for e in model.effects)
 
     def contribution(v_c):
-        sim.set_world_param("current", np.asarray(v_c, dtype=np.float32).reshape(1, 3))
+        sim.hydro_params.set_current(v_c)
         try:
             hydro = _wrench_roles(sim, states, ("hydrodynamic",)) if has_drag else 0.0
         finally:
-            sim.set_world_param("current", param_array(model, "current", "v_c", np.zeros(3)).reshape(1, 3))
+            sim.hydro_params.set_current(param_array(model, "current", "v_c", np.zeros(3)))
         return hydro - coriolis_terms(vehicle, nu, R, m_a, v_c)
 
     ref = contribution(base)

@@ -127,7 +127,7 @@ def _params_text(r: dict) -> str:
     if r["effect"] == "coupled_drag":
         C = np.asarray(r["params"]["C"])
         big = np.argsort(-np.abs(C).reshape(-1))[:4]
-        from ..kernels.drag import COUPLED_PAIRS
+        from ..effects.coupled_drag import COUPLED_PAIRS
 
         parts = [f"C[{WRENCH_AXES[k // 21]},{AXES[COUPLED_PAIRS[k % 21][0]]}{AXES[COUPLED_PAIRS[k % 21][1]]}]="
                  f"{C.reshape(-1)[k]:.3g}" for k in big]

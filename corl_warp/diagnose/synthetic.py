@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kernels.drag import COUPLED_PAIRS
+from ..effects.coupled_drag import COUPLED_PAIRS
 
 __all__ = ["D", "C", "M_A", "COUPLED", "BASE", "HIDDEN", "CASES", "scaled", "case_models", "hidden_effect_case"]
 

@@ -37,8 +37,9 @@ import scipy.sparse as sp
 
 from ..errors import InputError
 from ..sysid.fit import _GL, _phi, _product_weights, _weak_windows
-from ..sysid.replay import (Trial, coriolis_terms, mass_matrix, model_wrench_at, rotation_matrices,
-                            thrust_curve)
+from ..rotations import quat_mul, quat_to_matrix
+from ..sysid.replay import Trial, coriolis_terms, mass_matrix, model_wrench_at
+from ..thrust import thrust_curve
 
 __all__ = ["WINDOW", "WeakForm", "fast_lag_states", "param_value", "param_array", "attitude_noise",
            "velocity_noise", "perturb_states"]
@@ -94,15 +95,13 @@ def velocity_noise(trials: Sequence[Trial]) -> np.ndarray:
 def attitude_noise(trials: Sequence[Trial]) -> float:
     """Attitude noise [rad] per component: robust std of the second difference of the body-frame
     rotation increments between rows, / sqrt(6) (white noise on the attitude)."""
-    from ..sysid.trials import _quat_mul
-
     parts = []
     for tr in trials:
         q = tr.quat / np.linalg.norm(tr.quat, axis=1, keepdims=True)
         if len(q) < 4:
             continue
         conj = q[:-1] * np.array([-1.0, -1.0, -1.0, 1.0])
-        dq = _quat_mul(conj, q[1:])
+        dq = quat_mul(conj, q[1:])
         dq *= np.sign(dq[:, 3:4] + 1e-300)
         inc = 2.0 * dq[:, :3]
         parts.append(np.diff(inc, axis=0))
@@ -116,15 +115,13 @@ def attitude_noise(trials: Sequence[Trial]) -> float:
 def perturb_states(states: np.ndarray, rng: np.random.Generator, sigma_nu: np.ndarray, sigma_att: float
                    ) -> np.ndarray:
     """States (n, 13) plus white noise: body velocities ``sigma_nu`` (6,), attitude ``sigma_att`` [rad]."""
-    from ..sysid.trials import _quat_mul
-
     out = np.array(states, dtype=np.float64, copy=True)
     out[:, 7:13] += rng.normal(0.0, 1.0, (len(out), 6)) * sigma_nu
     if sigma_att > 0:
         half = 0.5 * rng.normal(0.0, sigma_att, (len(out), 3))
         ang = np.linalg.norm(half, axis=-1, keepdims=True)
         dq = np.concatenate([half * np.sinc(ang / np.pi), np.cos(ang)], axis=-1)
-        q = _quat_mul(out[:, 3:7], dq)
+        q = quat_mul(out[:, 3:7], dq)
         out[:, 3:7] = q / np.linalg.norm(q, axis=-1, keepdims=True)
     return out
 
@@ -209,7 +206,7 @@ class WeakForm:
         self.win = Windows(np.array(meta["trial"]), np.array(meta["a"]), np.array(meta["b"]), np.array(meta["t0"]),
                            np.array(meta["t1"]), 0.5 * (np.array(meta["t0"]) + np.array(meta["t1"])),
                            np.array(meta["k"]))
-        self.R = rotation_matrices(self.states[:, 3:7])
+        self.R = quat_to_matrix(self.states[:, 3:7])
         self._sim = None
         self._sim_model = None
 
@@ -275,7 +272,7 @@ class WeakForm:
         vehicle = model.vehicle
         m_a = param_array(model, "added_mass", "m_a", np.zeros(6)) if model.has("added_mass") else None
         v_c = param_array(model, "current", "v_c", np.zeros(3)) if model.has("current") else None
-        R = self.R if states is self.states else rotation_matrices(states[:, 3:7])
+        R = self.R if states is self.states else quat_to_matrix(states[:, 3:7])
         nu = states[:, 7:13]
         M = mass_matrix(vehicle, m_a)
         coriolis = coriolis_terms(vehicle, nu, R, m_a, v_c)
@@ -296,7 +293,7 @@ def _wrench_roles(sim, states: np.ndarray, roles) -> np.ndarray:
     from ..simulator import identity_states
 
     n, W = len(states), sim.num_worlds
-    R = rotation_matrices(states[:, 3:7])
+    R = quat_to_matrix(states[:, 3:7])
     out = np.empty((n, 6))
     for a in range(0, n, W):
         b = min(a + W, n)

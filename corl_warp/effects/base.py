@@ -1,12 +1,18 @@
 """The effect vocabulary: named physical effects with declared, validated parameters.
 
-An effect (shared/spec/effects.md) is a named term of the hydrodynamic model. It declares
+An effect (docs/spec/effects.md) is a named term of the hydrodynamic model. It declares
 its parameters (each a per-world array: row 0 broadcasts to every world, so domain
 randomisation is a wider array), and, once bound to a :class:`~corl_warp.simulator.Simulator`,
-adds its wrench to ``State.body_f`` (world frame, about the COM) or configures the
-simulator (``current``, ``added_mass``, thruster effects).
+adds its wrench to ``State.body_f`` (world frame, about the COM) or writes the explicit
+simulation parameters (:class:`~corl_warp.effects.params.HydroParams`,
+:class:`~corl_warp.effects.params.ThrusterParams`: ``current``, ``added_mass``, thruster effects).
 
-Adding an effect is subclassing :class:`Effect` and decorating it with :func:`register`.
+An effect's ``role`` says what it contributes: ``"hydrodynamic"`` effects make up the
+hydrodynamic wrench (``Simulator.hydro_wrench``), ``"hydrostatic"`` ones act through weight and
+buoyancy, ``"config"`` ones add no wrench of their own but set parameters others read.
+
+Adding an effect is subclassing :class:`Effect` and decorating it with :func:`register`; the
+built-in effects register when :mod:`corl_warp.effects` imports their modules.
 """
 
 from __future__ import annotations
@@ -17,19 +23,14 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .simulator import Simulator
-    from .vehicle import Vehicle
+    from ..simulator import Simulator
+    from ..vehicle import Vehicle
+    from .params import HydroParams
 
 __all__ = ["Param", "Effect", "EFFECTS", "register", "make_effect"]
-
-# Roles: what an effect contributes. 'hydrodynamic' effects make up the hydrodynamic wrench
-# (`corl-warp wrench`); 'hydrostatic' ones act through weight and buoyancy; 'config'
-# effects add no wrench of their own but change how others are computed.
-ROLES = ("hydrostatic", "hydrodynamic", "config")
-
 
 @dataclass(frozen=True)
 class Param:
@@ -71,6 +72,7 @@ class Effect:
 
     def __init__(self, vehicle: "Vehicle", values: dict | None = None, where: str = ""):
         self.vehicle = vehicle
+        self.sim: "Simulator | None" = None  # set by bind
         self.where = where or f"effect '{self.name}'"
         self.values: dict[str, np.ndarray] = {}
         given = dict(values or {})
@@ -138,9 +140,13 @@ class Effect:
     def set(self, name: str, value) -> None:
         """Set a parameter: one value for all worlds, or one row per world. Rebinds if bound."""
         self.values[name] = self._validate(self.param(name), value)
-        if getattr(self, "sim", None) is not None:
+        self.rebind()
+
+    def rebind(self) -> None:
+        """Re-allocate this effect's device arrays after a change, if it is bound to a simulator."""
+        if self.sim is not None:
             self.bind(self.sim)
-            self.sim._graph = None  # a captured graph holds the old arrays
+            self.sim.invalidate_graph()  # a captured graph holds the old arrays
 
     def world_values(self, name: str, num_worlds: int) -> np.ndarray:
         """(W, *shape) float32 array for the kernel; W is 1 (broadcast) or ``num_worlds``."""
@@ -166,21 +172,21 @@ class Effect:
 
     # -- simulation ------------------------------------------------------------------------
     def bind(self, sim: "Simulator") -> None:
-        """Allocate device arrays for ``sim``; called once when the simulator is built."""
+        """Allocate device arrays for ``sim`` (its ``num_worlds``, ``device``, ``use_graph``) or write
+        this effect's values into ``sim.hydro_params`` / ``sim.thruster_params``; called when the
+        simulator is built and again after :meth:`set`."""
         self.sim = sim
 
-    def apply(self, sim: "Simulator", state) -> None:
-        """Add this effect's wrench to ``state.body_f`` (world frame, about the COM)."""
+    def apply(self, model, state, params: "HydroParams") -> None:
+        """Add this effect's wrench to ``state.body_f`` (world frame, about the COM).
+
+        ``model`` is Newton's model (body mass, inertia, COM per world), ``state`` Newton's state,
+        ``params`` the per-world hydrodynamic parameters (current, added mass)."""
 
 
 def make_effect(name: str, vehicle: "Vehicle", values: dict | None = None, where: str = "") -> Effect:
     """Construct a registered effect by its vocabulary name."""
-    _load_builtin_effects()
     if name not in EFFECTS:
         known = ", ".join(sorted(EFFECTS))
         raise InputError(f"{where or 'model'}: unknown effect '{name}' (known effects: {known})")
     return EFFECTS[name](vehicle, values, where=where)
-
-
-def _load_builtin_effects() -> None:
-    from . import kernels  # noqa: F401  (registers the built-in effects)

@@ -1,6 +1,6 @@
 """Frame helpers shared by the effect kernels.
 
-Newton's state (shared/notes/newton-warp.md): ``body_q`` = body ORIGIN pose (p, quat xyzw),
+Newton's state (docs/spec/vehicle.md): ``body_q`` = body ORIGIN pose (p, quat xyzw),
 ``body_qd`` = (COM linear velocity, angular velocity), both world frame; ``body_f`` =
 (force, torque about the COM), world frame. Hydrodynamics are computed in the body frame and
 rotated into the world frame once, at the end of each kernel.
@@ -10,14 +10,7 @@ from __future__ import annotations
 
 import warp as wp
 
-__all__ = ["relative_twist", "body_twist", "add_body_wrench", "world_up_in_body"]
-
-
-@wp.func
-def body_twist(body_q: wp.transform, body_qd: wp.spatial_vector):
-    """Body-frame (v, w): COM linear velocity [m/s] and angular velocity [rad/s]."""
-    rot = wp.transform_get_rotation(body_q)
-    return wp.quat_rotate_inv(rot, wp.spatial_top(body_qd)), wp.quat_rotate_inv(rot, wp.spatial_bottom(body_qd))
+__all__ = ["relative_twist", "add_body_wrench", "world_up_in_body"]
 
 
 @wp.func

@@ -14,8 +14,8 @@ plus the viscous (Stokes) terms of the equivalent sphere, f = -3 pi d mu v_r and
 g = -pi d^3 mu w, with d the mean of the hull's extents, plus the steady potential-flow load
 -k_pot C_A(nu_r) nu_r (Munk moment and added-mass lift, Fossen's C_A) with the added mass M_A of
 the ellipsoid inscribed in the hull's extents (Lamb's coefficients). k_pot = 0.7 scales it to
-the Munk moment that viscous CFD gives: in shared/notes/openfoam.md the oblique case
-v = (0.6, 0.3, -0.3) m/s has My = -4.93 N m against -6.8 N m from potential flow. Set k_pot = 0
+the Munk moment that viscous CFD gives: in the OpenFOAM runs of the reference hull the oblique
+case v = (0.6, 0.3, -0.3) m/s has My = -4.93 N m against -6.8 N m from potential flow. Set k_pot = 0
 when the model also has an ``added_mass`` effect, which applies C_A itself. Defaults c_p = 1.0, c_b = 0.6
 (Newtonian flow with a wake: for the reference hull they give a surge drag coefficient of
 about 1.0 on the frontal area at 1 m/s, that of a bluff ROV) and c_f = 0.005 (the ITTC-57 line
@@ -28,12 +28,13 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from ..effects import Effect, Param, register
+from ..errors import InputError
+from .added_mass import added_mass_coriolis
 from .arrays import float_rows
-from .dynamics import added_mass_coriolis
+from .base import Effect, Param, register
 from .frames import add_body_wrench, relative_twist
 
-__all__ = ["HullDrag", "hull_panels", "ellipsoid_added_mass"]
+__all__ = ["HullDrag", "hull_panels", "ellipsoid_added_mass", "eval_hull_drag"]
 
 
 def ellipsoid_added_mass(a: float, b: float, c: float, rho: float) -> np.ndarray:
@@ -121,6 +122,17 @@ def hull_drag_kernel(
     add_body_wrench(body_f, i, q, f - fa, t - ta)
 
 
+def eval_hull_drag(state, params, panels: tuple, diameter: float, coeffs: list, a11: wp.vec3, a22: wp.vec3,
+                   body_f: wp.array) -> None:
+    """Add the hull-panel wrench to ``body_f``: ``panels`` = (centroids, normals, areas) of the hull
+    (body frame, about the COM), ``diameter`` [m] of the Stokes terms, ``coeffs`` = per-world
+    (rho, mu, cp, cb, cf) arrays, (``a11``, ``a22``) the potential-flow added mass (scaled by k_pot),
+    on the velocity relative to ``params.current``."""
+    wp.launch(hull_drag_kernel, dim=len(state.body_q),
+              inputs=[*panels, diameter, state.body_q, state.body_qd, params.current, *coeffs, a11, a22],
+              outputs=[body_f], device=body_f.device)
+
+
 @register
 class HullDrag(Effect):
     """Panel-integrated pressure, base suction and skin friction on the hull mesh, plus Stokes terms."""
@@ -154,11 +166,7 @@ class HullDrag(Effect):
         # k_pot and rho enter M_A once per model (row 0); per-world values of them are not supported
         for p in ("k_pot", "rho"):
             if self.values[p].shape[0] != 1 and not np.all(self.values[p] == self.values[p][0]):
-                from ..errors import InputError
                 raise InputError(f"{self.where}: '{p}' must be the same in every world")
 
-    def apply(self, sim, state):
-        wp.launch(hull_drag_kernel, dim=sim.num_worlds,
-                  inputs=[*self._panels, self._diameter, state.body_q, state.body_qd, sim.current, *self._params,
-                          self._a11, self._a22],
-                  outputs=[state.body_f], device=sim.device)
+    def apply(self, model, state, params):
+        eval_hull_drag(state, params, self._panels, self._diameter, self._params, self._a11, self._a22, state.body_f)

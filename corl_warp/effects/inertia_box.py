@@ -10,14 +10,13 @@ side b_i = sqrt(max(eps, I_j + I_k - I_i) * 6 / m). With d = (b0 + b1 + b2) / 3:
 
 from __future__ import annotations
 
-
 import warp as wp
 
-from ..effects import Effect, Param, register
 from .arrays import float_rows
+from .base import Effect, Param, register
 from .frames import add_body_wrench, relative_twist
 
-__all__ = ["InertiaBox", "box_sides"]
+__all__ = ["InertiaBox", "box_sides", "eval_inertia_box"]
 
 MJ_MINVAL = 1.0e-15
 
@@ -73,6 +72,15 @@ def inertia_box_kernel(
     add_body_wrench(body_f, i, q, f, g)
 
 
+def eval_inertia_box(model, state, params, rho: wp.array, mu: wp.array, body_f: wp.array) -> None:
+    """Add the inertia-box fluid wrench of each body (mass and inertia from Newton's ``model``) in
+    water of density ``rho`` [kg/m^3] (W,) and viscosity ``mu`` [Pa s] (W,) moving at
+    ``params.current`` to ``body_f``."""
+    wp.launch(inertia_box_kernel, dim=len(state.body_q),
+              inputs=[model.body_mass, model.body_inertia, state.body_q, state.body_qd, params.current, rho, mu],
+              outputs=[body_f], device=body_f.device)
+
+
 @register
 class InertiaBox(Effect):
     """MuJoCo's equivalent inertia box (viscous + quadratic), numerically identical to MuJoCo's."""
@@ -92,10 +100,5 @@ class InertiaBox(Effect):
         self._rho = float_rows(self.world_values("rho", sim.num_worlds), sim.device)
         self._mu = float_rows(self.world_values("mu", sim.num_worlds), sim.device)
 
-    def apply(self, sim, state):
-        m = sim.model
-        wp.launch(inertia_box_kernel, dim=sim.num_worlds,
-                  inputs=[m.body_mass, m.body_inertia, state.body_q, state.body_qd, sim.current, self._rho, self._mu],
-                  outputs=[state.body_f], device=sim.device)
-
-
+    def apply(self, model, state, params):
+        eval_inertia_box(model, state, params, self._rho, self._mu, state.body_f)

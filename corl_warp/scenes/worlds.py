@@ -14,7 +14,7 @@ def build_worlds(vehicle: Vehicle, num_worlds: int, device=None, scene_builder=N
     """A finalized ``newton.Model`` with one free rigid vehicle per world, body i in world i.
 
     Newton runs with zero gravity: weight is applied with the hydrostatics, so that added
-    mass acts on it too (see :mod:`corl_warp.kernels.dynamics`). ``scene_builder`` (a
+    mass acts on it too (see :mod:`corl_warp.simulator.dynamics`). ``scene_builder`` (a
     ``ModelBuilder`` with static shapes, e.g. a reef) is added as shared, world -1 geometry.
     """
     import newton

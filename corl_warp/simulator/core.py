@@ -1,8 +1,12 @@
 """The Simulator: N parallel worlds of one vehicle, stepped by Newton with hydrodynamic effects.
 
 Each substep: clear ``body_f`` -> every effect adds its wrench (world frame, about the COM)
--> thrusters -> weight and the added-mass fold -> Newton's rigid-body update. On CUDA the
-whole control step (all substeps) is captured once in a CUDA graph and replayed.
+-> thrusters -> weight and the added-mass fold -> Newton's rigid-body update. The state the
+launchers read is explicit: Newton's model and states, the per-world hydrodynamic parameters
+(:class:`~corl_warp.effects.params.HydroParams`), the thrusters
+(:class:`~corl_warp.effects.params.ThrusterParams`) and the control (:class:`.Control`).
+On CUDA the whole control step (all substeps) is captured once in a CUDA graph and replayed;
+:meth:`Simulator.invalidate_graph` makes the next step capture it again.
 After each step a health kernel marks worlds whose state became non-finite or left the
 physical range; :meth:`Simulator.check` turns that into :class:`SimulationDiverged`
 naming the worlds and the step.
@@ -13,17 +17,18 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .errors import InputError, SimulationDiverged
-from .kernels.dynamics import eval_added_mass_wrench, eval_dynamics
-from .kernels.health import BAD_NONFINITE, BAD_POSITION, BAD_SPEED, advance_counter_kernel, health_kernel
-from .kernels.state import STATE_WIDTH, read_state_kernel, write_state_kernel
-from .kernels.thrusters import eval_thrusters
-from .model import HydroModel
-from .scenes.worlds import build_worlds
+from ..effects.added_mass import eval_added_mass_load
+from ..effects.params import HydroParams, ThrusterParams
+from ..errors import InputError
+from ..model import HydroModel
+from ..scenes.worlds import build_worlds
+from .control import Control
+from .dynamics import eval_dynamics
+from .health import eval_health, raise_if_diverged
+from .state_io import STATE_WIDTH, eval_read_states, eval_write_states
+from .thrusters import eval_thrusters
 
 __all__ = ["Simulator", "identity_states"]
-
-_BAD_NAMES = {BAD_NONFINITE: "non-finite state", BAD_SPEED: "speed out of range", BAD_POSITION: "position out of range"}
 
 
 def identity_states(num: int, nu: np.ndarray | None = None, x: np.ndarray | None = None) -> np.ndarray:
@@ -39,6 +44,12 @@ def identity_states(num: int, nu: np.ndarray | None = None, x: np.ndarray | None
 
 class Simulator:
     """Step ``num_worlds`` copies of ``model.vehicle`` under ``model``'s effects.
+
+    Attributes (besides the arguments):
+        hydro_model: the hydrodynamic model (vehicle + effects) it was built from.
+        newton_model: Newton's model of the N worlds (body mass, inertia, COM, shapes).
+        state_0: Newton's state now (``state_1`` is the substep scratch).
+        hydro_params, thruster_params, control: the explicit parameters and inputs the kernels read.
 
     Args:
         model: the hydrodynamic model (vehicle + effects).
@@ -59,7 +70,7 @@ class Simulator:
         wp.init()
         if dt <= 0 or substeps < 1:
             raise InputError(f"dt must be > 0 and substeps >= 1 (got dt={dt}, substeps={substeps})")
-        self.hydro = model
+        self.hydro_model = model
         self.vehicle = model.vehicle
         self.num_worlds = int(num_worlds)
         self.device = wp.get_device(device)
@@ -71,26 +82,14 @@ class Simulator:
         self.use_graph = self.device.is_cuda if use_graph is None else bool(use_graph and self.device.is_cuda)
 
         with wp.ScopedDevice(self.device):
-            self.model = build_worlds(self.vehicle, self.num_worlds, self.device, scene_builder)
-            self.state_0 = self.model.state()
-            self.state_1 = self.model.state()
-            self.solver = newton.solvers.SolverSemiImplicit(self.model, angular_damping=0.0)
-            n, t = self.num_worlds, self.vehicle.num_thrusters
-            self.commands = wp.zeros((n, t), dtype=float)  # [-1, 1], held over a control step
-            self.thrust = wp.zeros((n, t), dtype=float)  # [N], the thrust state (lag)
-            self.current = wp.zeros(1, dtype=wp.vec3)  # [m/s] world frame
-            self.added_mass = wp.zeros((1, 6), dtype=float)  # [kg, kg m^2]
-            self.k_rev = wp.ones(1, dtype=float)
-            self.tau_lag = wp.zeros(1, dtype=float)  # [s]
-            v = self.vehicle
-            self.thruster_arrays = {
-                "pos": wp.array(v.thruster_pos.astype(np.float32), dtype=wp.vec3),
-                "dir": wp.array(v.thruster_dir.astype(np.float32), dtype=wp.vec3),
-                "dead_band": wp.array(v.thruster_dead_band.astype(np.float32), dtype=float),
-                "max_fwd": wp.array(v.thruster_max_fwd.astype(np.float32), dtype=float),
-                "max_rev": wp.array(v.thruster_max_rev.astype(np.float32), dtype=float),
-                "exponent": wp.array(v.thruster_exponent.astype(np.float32), dtype=float),
-            }
+            self.newton_model = build_worlds(self.vehicle, self.num_worlds, self.device, scene_builder)
+            self.state_0 = self.newton_model.state()
+            self.state_1 = self.newton_model.state()
+            self.solver = newton.solvers.SolverSemiImplicit(self.newton_model, angular_damping=0.0)
+            n = self.num_worlds
+            self.hydro_params = HydroParams(n, self.device)
+            self.thruster_params = ThrusterParams(self.vehicle, n, self.device)
+            self.control = Control(n, self.vehicle.num_thrusters, self.device)
             self.step_counter = wp.zeros(1, dtype=int)
             self.bad_step = wp.full(n, -1, dtype=int)
             self.bad_code = wp.zeros(n, dtype=int)
@@ -103,26 +102,19 @@ class Simulator:
             e.bind(self)
 
     # -- configuration ---------------------------------------------------------------------
-    def set_world_param(self, name: str, values: np.ndarray) -> None:
-        """Replace a simulator-wide per-world array (current, added_mass, k_rev, tau_lag)."""
-        values = np.asarray(values, dtype=np.float32)
-        rows = values.shape[0]
-        if rows not in (1, self.num_worlds):
-            raise InputError(f"'{name}' needs 1 or {self.num_worlds} rows, got {rows}")
-        dtype = {"current": wp.vec3}.get(name, float)
-        arr = wp.array(values.reshape(rows, -1) if name == "added_mass" else
-                       values.reshape(rows, 3) if name == "current" else values.reshape(rows),
-                       dtype=dtype, device=self.device)
-        setattr(self, name, arr)
-        self._graph = None
-
     @property
-    def fold_added_mass(self) -> bool:
-        return self.hydro.has("added_mass")
+    def has_graph(self) -> bool:
+        """Whether a captured CUDA graph of the step is in place (replayed by the next :meth:`step`)."""
+        return self._graph is not None
+
+    def invalidate_graph(self) -> None:
+        """Capture the step again at the next :meth:`step`: call after replacing any device array
+        the step reads (an effect's :meth:`~corl_warp.effects.Effect.set` calls it)."""
+        self._graph = None
 
     def set_mass_properties(self, mass=None, com=None, inertia=None) -> None:
         """Per-world mass [kg] (N,), COM [m, body frame] (N, 3), inertia [kg m^2] (N, 3, 3), e.g. a payload."""
-        m = self.model
+        m = self.newton_model
         if mass is not None:
             mass = np.broadcast_to(np.asarray(mass, dtype=np.float32), (self.num_worlds,))
             m.body_mass.assign(mass)
@@ -136,7 +128,7 @@ class Simulator:
 
     # -- state -----------------------------------------------------------------------------
     def set_states(self, states: np.ndarray, worlds=None) -> None:
-        """Write vehicle states (rows of 13, see :mod:`corl_warp.kernels.state`) into ``worlds``
+        """Write vehicle states (rows of 13, see :mod:`corl_warp.simulator.state_io`) into ``worlds``
         (all when None); zeroes their thrust state and health flags."""
         states = np.asarray(states, dtype=np.float32)
         full = np.zeros((self.num_worlds, STATE_WIDTH), dtype=np.float32)
@@ -150,16 +142,12 @@ class Simulator:
 
     def write_states(self, src: wp.array, mask: wp.array) -> None:
         """Device-side reset: rows of ``src`` (N, 13) where ``mask`` (N,) is 1."""
-        wp.launch(write_state_kernel, dim=self.num_worlds, inputs=[self.model.body_com, src, mask],
-                  outputs=[self.state_0.body_q, self.state_0.body_qd, self.thrust, self.bad_step, self.bad_code],
-                  device=self.device)
+        eval_write_states(self.newton_model, src, mask, self.state_0, self.control, self.bad_step, self.bad_code)
 
     def read_states(self, out: wp.array | None = None) -> wp.array:
         """Vehicle states (N, 13) on the device (into ``out`` or the simulator's buffer)."""
         out = self.state_buffer if out is None else out
-        wp.launch(read_state_kernel, dim=self.num_worlds,
-                  inputs=[self.model.body_com, self.state_0.body_q, self.state_0.body_qd], outputs=[out],
-                  device=self.device)
+        eval_read_states(self.newton_model, self.state_0, out)
         return out
 
     def states(self) -> np.ndarray:
@@ -169,18 +157,19 @@ class Simulator:
     def set_commands(self, commands) -> None:
         """Thruster commands (N, T) or (T,) in [-1, 1] (clipped in the kernel)."""
         c = np.broadcast_to(np.asarray(commands, dtype=np.float32), (self.num_worlds, self.vehicle.num_thrusters))
-        self.commands.assign(np.ascontiguousarray(c))
+        self.control.commands.assign(np.ascontiguousarray(c))
 
     # -- stepping --------------------------------------------------------------------------
     def _substep(self, state_in, state_out, dt: float) -> None:
-        state_in.body_f.zero_()
+        model, params, body_f = self.newton_model, self.hydro_params, state_in.body_f
+        body_f.zero_()
         for e in self.effects:
-            e.apply(self, state_in)
-        eval_thrusters(self, state_in, dt)
-        eval_dynamics(self, state_in)
+            e.apply(model, state_in, params)
+        eval_thrusters(model, state_in, self.thruster_params, self.control, dt, body_f)
+        eval_dynamics(model, state_in, params, self.gravity, body_f)
         # Free bodies, no joints or contacts: Newton's semi-implicit rigid-body update alone
         # (SolverSemiImplicit.step would add only zero joint forces, on a copy of body_f).
-        self.solver.integrate_bodies(self.model, state_in, state_out, dt, 0.0)
+        self.solver.integrate_bodies(model, state_in, state_out, dt, 0.0)
 
     def _step_body(self) -> None:
         dt = self.dt / self.substeps
@@ -191,10 +180,7 @@ class Simulator:
             # keep state_0 the same buffer across steps, so a captured graph stays valid
             self.state_1.assign(self.state_0)
             self.state_0, self.state_1 = self.state_1, self.state_0
-        wp.launch(health_kernel, dim=self.num_worlds,
-                  inputs=[self.state_0.body_q, self.state_0.body_qd, self.step_counter, *self.limits],
-                  outputs=[self.bad_step, self.bad_code], device=self.device)
-        wp.launch(advance_counter_kernel, dim=1, inputs=[self.step_counter], device=self.device)
+        eval_health(self.state_0, self.step_counter, self.limits, self.bad_step, self.bad_code)
 
     def step(self, num_steps: int = 1) -> None:
         """Advance every world by ``num_steps`` control steps of ``dt``."""
@@ -220,16 +206,7 @@ class Simulator:
 
     def check(self) -> None:
         """Raise :class:`SimulationDiverged` if any world went non-finite or out of range."""
-        idx, steps, codes = self.unhealthy()
-        if len(idx):
-            first = int(np.argmin(steps))
-            w, s, c = int(idx[first]), int(steps[first]), int(codes[first])
-            more = f" ({len(idx)} worlds in all: {idx[:10].tolist()}{'...' if len(idx) > 10 else ''})" \
-                if len(idx) > 1 else ""
-            raise SimulationDiverged(
-                f"world {w} diverged at step {s} (t = {(s + 1) * self.dt:.3f} s): {_BAD_NAMES[c]}{more}; "
-                f"limits: speed {self.limits[0]} m/s, rate {self.limits[1]} rad/s, distance {self.limits[2]} m",
-                worlds=idx.tolist(), step=s, quantity=_BAD_NAMES[c])
+        raise_if_diverged(*self.unhealthy(), self.dt, self.limits)
 
     # -- wrench evaluation -----------------------------------------------------------------
     def hydro_wrench(self, nu: np.ndarray, roles=("hydrodynamic",)) -> np.ndarray:
@@ -251,13 +228,13 @@ class Simulator:
         (N, 6) world frame, force [N] and torque about the COM [N m]. ``thrusters`` adds the
         thrust for the current commands (advancing a lag by one substep); ``added_mass`` adds
         the steady load -C_A(nu_r) nu_r. Weight and the added-mass fold are not applied."""
-        state = self.state_0
+        model, state, params = self.newton_model, self.state_0, self.hydro_params
         state.body_f.zero_()
         for e in self.effects:
             if e.role in roles:
-                e.apply(self, state)
+                e.apply(model, state, params)
         if thrusters:
-            eval_thrusters(self, state, self.dt / self.substeps)
-        if added_mass and self.fold_added_mass:
-            eval_added_mass_wrench(self, state)
+            eval_thrusters(model, state, self.thruster_params, self.control, self.dt / self.substeps, state.body_f)
+        if added_mass and params.fold_added_mass:
+            eval_added_mass_load(state, params, state.body_f)
         return state.body_f.numpy().copy()

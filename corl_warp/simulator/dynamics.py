@@ -8,27 +8,19 @@ weight added here) and replaces it by
     tau_app = C_RB(nu) nu + M_RB (M_RB + M_A)^-1 (tau_other - C_RB(nu) nu - C_A(nu_r) nu_r)
 
 so that Newton's update yields exactly the acceleration of
-(M_RB + M_A) nu' + C_RB(nu) nu + C_A(nu_r) nu_r = tau_other (shared/spec/effects.md).
-No acceleration is ever differenced. Fossen's C_A(nu_r) nu_r with M_A = diag(A11, A22) is
-(w x A11 v_r, v_r x A11 v_r + w x A22 w).
+(M_RB + M_A) nu' + C_RB(nu) nu + C_A(nu_r) nu_r = tau_other (docs/spec/effects.md).
+No acceleration is ever differenced. C_A(nu_r) nu_r is
+:func:`corl_warp.effects.added_mass.added_mass_coriolis`.
 """
 
 from __future__ import annotations
 
 import warp as wp
 
-from ..effects import Effect, Param, register
-from .frames import relative_twist
+from ..effects.added_mass import added_mass_coriolis
+from ..effects.frames import relative_twist
 
-__all__ = ["AddedMass", "Current", "eval_dynamics", "added_mass_coriolis"]
-
-
-@wp.func
-def added_mass_coriolis(vr: wp.vec3, w: wp.vec3, a11: wp.vec3, a22: wp.vec3):
-    """C_A(nu_r) nu_r, body frame: (force [N], moment [N m])."""
-    av = wp.cw_mul(a11, vr)
-    aw = wp.cw_mul(a22, w)
-    return wp.cross(w, av), wp.cross(vr, av) + wp.cross(w, aw)
+__all__ = ["eval_dynamics"]
 
 
 @wp.kernel
@@ -75,69 +67,11 @@ def dynamics_kernel(
     body_f[i] = wp.spatial_vector(wp.quat_rotate(rot, app_f), wp.quat_rotate(rot, app_t))
 
 
-@wp.kernel
-def added_mass_wrench_kernel(
-    # State in:
-    body_q: wp.array[wp.transform],
-    body_qd: wp.array[wp.spatial_vector],
-    current: wp.array[wp.vec3],
-    added_mass: wp.array2d[float],
-    # Out:
-    body_f: wp.array[wp.spatial_vector],
-):
-    """Steady-motion hydrodynamic load of added mass, -C_A(nu_r) nu_r (Munk moment), for wrench tables."""
-    i = wp.tid()
-    q = body_q[i]
-    vr, w = relative_twist(q, body_qd[i], current[i % current.shape[0]])
-    ia = i % added_mass.shape[0]
-    a11 = wp.vec3(added_mass[ia, 0], added_mass[ia, 1], added_mass[ia, 2])
-    a22 = wp.vec3(added_mass[ia, 3], added_mass[ia, 4], added_mass[ia, 5])
-    f, t = added_mass_coriolis(vr, w, a11, a22)
-    rot = wp.transform_get_rotation(q)
-    body_f[i] = body_f[i] - wp.spatial_vector(wp.quat_rotate(rot, f), wp.quat_rotate(rot, t))
-
-
-def eval_dynamics(sim, state) -> None:
-    m = sim.model
-    wp.launch(dynamics_kernel, dim=sim.num_worlds,
-              inputs=[m.body_mass, m.body_inertia, sim.gravity, state.body_q, state.body_qd, sim.current,
-                      sim.added_mass, int(sim.fold_added_mass)],
-              outputs=[state.body_f], device=sim.device)
-
-
-def eval_added_mass_wrench(sim, state) -> None:
-    wp.launch(added_mass_wrench_kernel, dim=sim.num_worlds,
-              inputs=[state.body_q, state.body_qd, sim.current, sim.added_mass], outputs=[state.body_f],
-              device=sim.device)
-
-
-@register
-class AddedMass(Effect):
-    """M_A = diag(m_a), folded into the equations of motion (see module docstring)."""
-
-    name = "added_mass"
-    role = "config"
-    params = (Param("m_a", (6,), "kg, kg m^2", "diagonal added mass", lo=0.0),)
-
-    def defaults(self, vehicle):
-        return {"m_a": [0.0] * 6}
-
-    def bind(self, sim):
-        super().bind(sim)
-        sim.set_world_param("added_mass", self.world_values("m_a", sim.num_worlds))
-
-
-@register
-class Current(Effect):
-    """A uniform water current v_c (world frame): drag and added mass see nu_r = (v - R^T v_c, w)."""
-
-    name = "current"
-    role = "config"
-    params = (Param("v_c", (3,), "m/s", "current velocity, world frame"),)
-
-    def defaults(self, vehicle):
-        return {"v_c": [0.0, 0.0, 0.0]}
-
-    def bind(self, sim):
-        super().bind(sim)
-        sim.set_world_param("current", self.world_values("v_c", sim.num_worlds))
+def eval_dynamics(model, state, params, gravity: float, body_f: wp.array) -> None:
+    """Add the weight m ``gravity`` (world -z, at the COM) to ``body_f`` and, where
+    ``params.fold_added_mass``, replace it by the wrench that folds ``params.added_mass`` into
+    Newton's rigid-body update (module docstring). Call after every other term is in ``body_f``."""
+    wp.launch(dynamics_kernel, dim=len(state.body_q),
+              inputs=[model.body_mass, model.body_inertia, gravity, state.body_q, state.body_qd, params.current,
+                      params.added_mass, int(params.fold_added_mass)],
+              outputs=[body_f], device=body_f.device)

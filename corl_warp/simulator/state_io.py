@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import warp as wp
 
-__all__ = ["read_state_kernel", "write_state_kernel", "STATE_WIDTH"]
+__all__ = ["eval_read_states", "eval_write_states", "STATE_WIDTH"]
 
 STATE_WIDTH = 13
 
@@ -64,3 +64,17 @@ def write_state_kernel(
         thrust[i, j] = 0.0
     bad_step[i] = -1
     bad_code[i] = 0
+
+
+def eval_read_states(model, state, out: wp.array) -> None:
+    """Vehicle state rows (N, 13) of Newton's ``state`` (COM from ``model``) into ``out``."""
+    wp.launch(read_state_kernel, dim=len(state.body_q), inputs=[model.body_com, state.body_q, state.body_qd],
+              outputs=[out], device=out.device)
+
+
+def eval_write_states(model, src: wp.array, mask: wp.array, state, control, bad_step: wp.array,
+                      bad_code: wp.array) -> None:
+    """Write the rows of ``src`` (N, 13) where ``mask`` (N,) is 1 into Newton's ``state``; zero
+    those worlds' thrust state (``control.thrust``) and health flags."""
+    wp.launch(write_state_kernel, dim=len(state.body_q), inputs=[model.body_com, src, mask],
+              outputs=[state.body_q, state.body_qd, control.thrust, bad_step, bad_code], device=src.device)

@@ -1,5 +1,9 @@
 """Thrusters: geometry, dead band, thrust curve, optional first-order lag and reverse asymmetry.
 
+The curve of docs/spec/vehicle.md (:mod:`corl_warp.thrust` is its numpy twin); the lag and the
+reverse factor are the ``thruster_lag`` and ``thruster_asymmetry`` effects, which write
+:class:`~corl_warp.effects.params.ThrusterParams`.
+
 Command a in [-1, 1] (clipped here). With dead band d and s = (|a| - d) / (1 - d):
 thrust = max_forward * s^e for a > d, -k_rev * max_reverse * s^e for a < -d, else 0.
 With ``thruster_lag`` (tau > 0) the thrust follows that value through T' = (T_cmd - T) / tau,
@@ -11,10 +15,9 @@ from __future__ import annotations
 
 import warp as wp
 
-from ..effects import Effect, Param, register
-from .frames import add_body_wrench
+from ..effects.frames import add_body_wrench
 
-__all__ = ["ThrusterLag", "ThrusterAsymmetry", "eval_thrusters", "thrust_curve"]
+__all__ = ["eval_thrusters", "thrust_curve"]
 
 
 @wp.func
@@ -71,41 +74,12 @@ def thruster_kernel(
     add_body_wrench(body_f, i, body_q[i], f, t)
 
 
-def eval_thrusters(sim, state, dt: float) -> None:
-    th = sim.thruster_arrays
-    wp.launch(thruster_kernel, dim=sim.num_worlds,
-              inputs=[sim.model.body_com, th["pos"], th["dir"], th["dead_band"], th["max_fwd"], th["max_rev"],
-                      th["exponent"], sim.k_rev, sim.tau_lag, state.body_q, sim.commands, dt],
-              outputs=[sim.thrust, state.body_f], device=sim.device)
-
-
-@register
-class ThrusterLag(Effect):
-    """Each thrust follows its commanded value through a first-order lag of time constant tau_lag."""
-
-    name = "thruster_lag"
-    role = "config"
-    params = (Param("tau_lag", (), "s", "thrust time constant", lo=0.0),)
-
-    def defaults(self, vehicle):
-        return {"tau_lag": 0.0}
-
-    def bind(self, sim):
-        super().bind(sim)
-        sim.set_world_param("tau_lag", self.world_values("tau_lag", sim.num_worlds))
-
-
-@register
-class ThrusterAsymmetry(Effect):
-    """Reverse thrust is k_rev times the nominal reverse curve."""
-
-    name = "thruster_asymmetry"
-    role = "config"
-    params = (Param("k_rev", (), "-", "reverse-thrust factor", lo=0.0),)
-
-    def defaults(self, vehicle):
-        return {"k_rev": 1.0}
-
-    def bind(self, sim):
-        super().bind(sim)
-        sim.set_world_param("k_rev", self.world_values("k_rev", sim.num_worlds))
+def eval_thrusters(model, state, thrusters, control, dt: float, body_f: wp.array) -> None:
+    """Advance ``control.thrust`` (N, T) [N] towards the thrust of ``control.commands`` (N, T) over
+    ``dt`` [s] and add the thrusters' wrench to ``body_f``: geometry and per-world k_rev, tau_lag
+    from ``thrusters`` (:class:`~corl_warp.effects.params.ThrusterParams`), COM from Newton's ``model``."""
+    th = thrusters
+    wp.launch(thruster_kernel, dim=len(state.body_q),
+              inputs=[model.body_com, th.pos, th.dir, th.dead_band, th.max_fwd, th.max_rev, th.exponent, th.k_rev,
+                      th.tau_lag, state.body_q, control.commands, dt],
+              outputs=[control.thrust, body_f], device=body_f.device)

@@ -54,8 +54,10 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from ..errors import InputError
+from ..rotations import quat_to_matrix
+from ..thrust import thrust_curve
 from .replay import (AXES, Trial, WindowRunner, clone_model, default_grid, lag_thrust_states,
-                     load_trials, make_windows, model_wrench_at, rotation_matrices, thrust_curve)
+                     load_trials, make_windows, model_wrench_at)
 
 __all__ = [
     "LINEAR_EFFECTS",
@@ -347,7 +349,7 @@ def _wrench_regressors(effect: str, param: str, nu_r: np.ndarray, R: np.ndarray)
         out[:, np.arange(6), np.arange(6)] = -np.abs(nu_r) * nu_r
         return out
     if effect == "coupled_drag":
-        from ..kernels.drag import COUPLED_PAIRS
+        from ..effects.coupled_drag import COUPLED_PAIRS
 
         phi = np.stack([nu_r[:, i] * nu_r[:, j] for i, j in COUPLED_PAIRS], axis=1)  # (n, 21)
         out = np.zeros((n, 6, 21, 6))
@@ -403,7 +405,7 @@ def weak_form_system(model, trials: Sequence[Trial], entries, window: float = 1.
     states = np.concatenate([tr.states for tr in trials])
     sim = Simulator(known, num_worlds=max(1, min(len(states), batch)), device=device, check_every=0)
     tau_state = model_wrench_at(sim, states, None)  # known effects + weight, body frame
-    R_all = rotation_matrices(states[:, 3:7])
+    R_all = quat_to_matrix(states[:, 3:7])
     nu_r_all = _relative(model, states, R_all)
 
     col = {}

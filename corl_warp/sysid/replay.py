@@ -48,6 +48,8 @@ import numpy as np
 import pandas as pd
 
 from ..errors import InputError, SimulationDiverged
+from ..rotations import quat_to_matrix
+from ..thrust import thrust_curve
 
 __all__ = [
     "AXES",
@@ -62,8 +64,6 @@ __all__ = [
     "make_windows",
     "parse_horizon",
     "default_grid",
-    "rotation_matrices",
-    "thrust_curve",
     "lag_thrust_states",
     "coriolis_terms",
     "mass_matrix",
@@ -208,27 +208,6 @@ def default_grid(trials: Sequence[Trial], dt: float | None = None, substeps: int
 
 # --------------------------------------------------------------------------- numpy physics
 
-def rotation_matrices(q: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) world-from-body rotations of unit quaternions (n, 4) xyzw."""
-    q = np.asarray(q, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
-
-
-def thrust_curve(vehicle, cmd: np.ndarray, k_rev: float = 1.0) -> np.ndarray:
-    """Thrust [N] (..., T) for commands (..., T): the curve of spec/vehicle.md (as the kernel)."""
-    a = np.clip(np.asarray(cmd, dtype=np.float64), -1.0, 1.0)
-    db = vehicle.thruster_dead_band
-    s = (np.clip(np.abs(a) - db, 0.0, None) / (1.0 - db)) ** vehicle.thruster_exponent
-    f = np.where(a > 0, vehicle.thruster_max_fwd * s, -k_rev * vehicle.thruster_max_rev * s)
-    return np.where(np.abs(a) <= db, 0.0, f)
-
-
 def lag_thrust_states(t: np.ndarray, cmd: np.ndarray, vehicle, tau_lag: float, k_rev: float = 1.0) -> np.ndarray:
     """(n, T) thrust state [N] at each row time of a trial: T' = (T_cmd - T) / tau_lag with the
     row commands held (zero-order hold), integrated exactly from T = 0 at the first row."""
@@ -320,7 +299,7 @@ def model_wrench_at(sim, states: np.ndarray, commands: np.ndarray | None = None,
     from ..simulator import identity_states
 
     n, W = len(states), sim.num_worlds
-    R = rotation_matrices(states[:, 3:7])
+    R = quat_to_matrix(states[:, 3:7])
     out = np.empty((n, 6))
     T = sim.vehicle.num_thrusters
     for a in range(0, n, W):
@@ -335,7 +314,7 @@ def model_wrench_at(sim, states: np.ndarray, commands: np.ndarray | None = None,
             if thrust_state is not None:
                 th = np.zeros((W, T), dtype=np.float32)
                 th[: b - a] = thrust_state[a:b]
-                sim.thrust.assign(th)
+                sim.control.thrust.assign(th)
         w = sim.wrench(roles=("hydrostatic", "hydrodynamic"), thrusters=commands is not None)
         out[a:b] = _body(R[a:b], w[: b - a].astype(np.float64))
     if weight:
@@ -416,7 +395,7 @@ class WindowRunner:
             if self.num_worlds > len(arr):
                 arr = np.concatenate([arr, np.repeat(arr[:1], self.num_worlds - len(arr), axis=0)])
             e.set(par, arr)
-        self.sim._graph = None  # rebound effect arrays: a captured CUDA graph would still read the old ones
+        self.sim.invalidate_graph()  # rebound effect arrays: a captured CUDA graph would still read the old ones
         self._sets = [dict(s) for s in sets]
 
     def sim_effect(self, name: str):
@@ -462,7 +441,7 @@ class WindowRunner:
         sim.set_states(x0)
         th = self._thrust0()
         if th is not None:
-            sim.thrust.assign(th.astype(np.float32))
+            sim.control.thrust.assign(th.astype(np.float32))
         traj = np.empty((K + 1, self.n_sets * Nw, 6))
         traj[0] = sim.states()[: self.n_sets * Nw, 7:13]
         with np.errstate(invalid="ignore"):
@@ -572,7 +551,7 @@ def replay(model, logs: Iterable, horizon: float | None = None, *, dt: float | N
         thrust = np.concatenate([lag_thrust_states(tr.t, tr.cmd, model.vehicle, tau_lag, k_rev) for tr in trials])
     tau_model = model_wrench_at(runner.sim, states, cmd, thrust)
     nu = states[:, 7:13]
-    R = rotation_matrices(states[:, 3:7])
+    R = quat_to_matrix(states[:, 3:7])
     nu_dot = np.concatenate([savgol_derivative(tr.t, tr.nu, sg_window, sg_order) for tr in trials])
     M = mass_matrix(model.vehicle, m_a)
     tau_res = nu_dot @ M.T + coriolis_terms(model.vehicle, nu, R, m_a, v_c) - tau_model

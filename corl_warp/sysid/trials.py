@@ -30,6 +30,8 @@ import numpy as np
 import pandas as pd
 
 from ..errors import InputError
+from ..rotations import quat_mul, quat_to_matrix
+from ..thrust import thrust_to_command
 
 __all__ = [
     "REALISTIC_NOISE",
@@ -38,7 +40,6 @@ __all__ = [
     "AXES",
     "noise_scale",
     "allocate",
-    "inverse_thrust",
     "commands_for_wrench",
     "add_sensor_noise",
     "coastdown_trials",
@@ -79,19 +80,6 @@ def allocate(vehicle, wrench: np.ndarray) -> np.ndarray:
     return np.asarray(wrench, dtype=np.float64) @ np.linalg.pinv(vehicle.allocation_matrix()).T
 
 
-def inverse_thrust(vehicle, thrust: np.ndarray) -> np.ndarray:
-    """Commands in [-1, 1] giving ``thrust`` [N] (..., T) on the nominal curve (dead band, s^e).
-
-    Thrust beyond a thruster's maximum saturates at |command| = 1; zero thrust is command 0.
-    """
-    f = np.asarray(thrust, dtype=np.float64)
-    db, e = vehicle.thruster_dead_band, vehicle.thruster_exponent
-    fmax = np.where(f > 0, vehicle.thruster_max_fwd, vehicle.thruster_max_rev)
-    s = np.clip(np.abs(f) / fmax, 0.0, 1.0) ** (1.0 / e)
-    a = np.sign(f) * (db + (1.0 - db) * s)
-    return np.where(np.abs(f) > 0, a, 0.0)
-
-
 def commands_for_wrench(vehicle, wrench: np.ndarray, level: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Commands (..., T) for body wrenches (..., 6), and the factor (...,) each was scaled by.
 
@@ -102,17 +90,10 @@ def commands_for_wrench(vehicle, wrench: np.ndarray, level: float = 1.0) -> tupl
     fmax = np.where(f > 0, vehicle.thruster_max_fwd, vehicle.thruster_max_rev) * float(level)
     use = np.max(np.abs(f) / fmax, axis=-1)
     scale = np.where(use > 1.0, 1.0 / np.maximum(use, 1e-300), 1.0)
-    return inverse_thrust(vehicle, f * scale[..., None]), scale
+    return thrust_to_command(vehicle, f * scale[..., None]), scale
 
 
 # --------------------------------------------------------------------------- noise
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ax, ay, az, aw = np.moveaxis(a, -1, 0)
-    bx, by, bz, bw = np.moveaxis(b, -1, 0)
-    return np.stack([aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz], axis=-1)
-
 
 def add_sensor_noise(states: np.ndarray, rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:
     """States (..., 13) plus white sensor noise of :data:`REALISTIC_NOISE` times ``scale``.
@@ -130,7 +111,7 @@ def add_sensor_noise(states: np.ndarray, rng: np.random.Generator, scale: float 
     half = 0.5 * rng.normal(0.0, n["attitude"] * scale, shape + (3,))
     ang = np.linalg.norm(half, axis=-1, keepdims=True)
     dq = np.concatenate([half * np.sinc(ang / np.pi), np.cos(ang)], axis=-1)
-    q = _quat_mul(out[..., 3:7], dq)
+    q = quat_mul(out[..., 3:7], dq)
     out[..., 3:7] = q / np.linalg.norm(q, axis=-1, keepdims=True)
     return out
 
@@ -198,7 +179,7 @@ def coastdown_trials(model, axes=AXES, n_per_direction: int = 10, *, trans_speed
     at the COM for a clean linear coast-down.
     """
     from ..simulator import Simulator, identity_states
-    from .replay import mass_matrix, rotation_matrices
+    from .replay import mass_matrix
 
     axes = _axes(axes)
     if n_per_direction < 1:
@@ -231,7 +212,7 @@ def coastdown_trials(model, axes=AXES, n_per_direction: int = 10, *, trans_speed
     states[0] = sim.states()
     for k in range(n_drive + n_coast):
         if k < n_drive:
-            R = rotation_matrices(states[k][:, 3:7])
+            R = quat_to_matrix(states[k][:, 3:7])
             static = sim.wrench(roles=("hydrostatic",)).astype(np.float64)
             load = np.concatenate([np.einsum("nji,nj->ni", R, static[:, :3]),
                                    np.einsum("nji,nj->ni", R, static[:, 3:])], axis=1)

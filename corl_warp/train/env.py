@@ -34,7 +34,7 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from ..errors import InputError
-from ..kernels.state import STATE_WIDTH
+from ..simulator import STATE_WIDTH
 from ..simulator import Simulator
 from .randomization import (MassProperties, buoyancy_arrays, payload_mass_properties, per_world_buoyancy,
                             private_model, sample_attitude, sample_ball)
@@ -472,7 +472,7 @@ class AUVPoseEnv(VecEnv):
 
     # -- setup ---------------------------------------------------------------------------
     def _apply_mass_properties(self, buoy) -> None:
-        cfg, n, m = self.config, self.num_envs, self.sim.model
+        cfg, n, m = self.config, self.num_envs, self.sim.newton_model
         # nominal buoyancy per world (the model's rows), then the payload; DR draws are about these
         if buoy is not None:
             vol = buoy.values["volume"].reshape(-1).astype(np.float64)
@@ -560,12 +560,12 @@ class AUVPoseEnv(VecEnv):
         seed = self._next_seed()
         with self._ordered():
             wp.launch(clip_actions_kernel, dim=(n, t), device=self.device, inputs=[wp.from_torch(a)],
-                      outputs=[sim.commands])
+                      outputs=[sim.control.commands])
             sim.step()
             sim.read_states(self._state)
             wp.launch(self._post_kernel, dim=n, device=self.device,
                       inputs=[seed, self._coeffs, c.dt, self.max_episode_length, c.fail_radius, c.success_pos,
-                              math.radians(c.success_ori_deg), self.hold_steps, *self._task_args(), sim.commands,
+                              math.radians(c.success_ori_deg), self.hold_steps, *self._task_args(), sim.control.commands,
                               sim.bad_step],
                       outputs=[self._state, self._goal_pos, self._goal_quat, self._volume, self._cob, self._ep_len,
                                self._hold, self._effort, self._rew, self._done, self._time_out, self._fail_code,
@@ -620,5 +620,5 @@ class AUVPoseEnv(VecEnv):
         return self._volume.numpy().copy(), self._cob.numpy().copy()
 
     def states(self) -> np.ndarray:
-        """(N, 13) vehicle states now (see :mod:`corl_warp.kernels.state`)."""
+        """(N, 13) vehicle states now (see :mod:`corl_warp.simulator.state_io`)."""
         return self.sim.states()

@@ -47,6 +47,7 @@ import numpy as np
 import warp as wp
 
 from ..errors import InputError
+from ..rotations import quat_mul
 
 __all__ = ["Coeffs", "RewardSpec", "REWARDS", "reward_spec", "reward_func", "reward_numpy", "reward_warp",
            "parse_overrides", "orientation_error", "orientation_error_numpy", "quat_canonical", "roll_pitch_yaw_numpy"]
@@ -230,20 +231,11 @@ def reward_warp(spec: RewardSpec | str, p, q, q_goal, v, w, a, device="cpu") -> 
 
 
 # -- numpy references ----------------------------------------------------------------------
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ax, ay, az, aw = np.moveaxis(a, -1, 0)
-    bx, by, bz, bw = np.moveaxis(b, -1, 0)
-    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz], axis=-1)
-
-
 def orientation_error_numpy(q: np.ndarray, q_goal: np.ndarray) -> np.ndarray:
     """Angle [rad] of q_goal^-1 q, for (N, 4) xyzw unit quaternions."""
     q = np.asarray(q, dtype=np.float64)
     qg = np.asarray(q_goal, dtype=np.float64) * np.array([-1.0, -1.0, -1.0, 1.0])
-    r = _quat_mul(qg, q)
+    r = quat_mul(qg, q)
     return 2.0 * np.arctan2(np.linalg.norm(r[..., :3], axis=-1), np.abs(r[..., 3]))
 
 

@@ -14,8 +14,9 @@ import time
 import numpy as np
 
 from ..missions import Pattern
+from ..rotations import quat_rotate
 
-__all__ = ["VehicleViewer", "VEHICLE_COLORS", "body_poses", "thruster_lines", "command_to_thrust", "request_stop"]
+__all__ = ["VehicleViewer", "VEHICLE_COLORS", "body_poses", "thruster_lines", "request_stop"]
 
 # Set by request_stop(): every viewer loop (they all run ``while viewer.is_running()``) ends at its
 # next frame. A stop request is a flag, not an exception raised from a signal handler: an exception
@@ -35,27 +36,13 @@ PATH_COLOR = (0.95, 0.95, 0.95)
 THRUST_SCALE = 0.03  # [m/N] length of a thrust arrow per newton
 
 
-def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    u, w = q[..., :3], q[..., 3:4]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
-
-
 def body_poses(states: np.ndarray, com: np.ndarray) -> np.ndarray:
     """(N, 7) Newton ``body_q`` (body ORIGIN position, quat xyzw) from states (N, 13) whose
     position is the COM."""
     states = np.atleast_2d(states)
     q = states[:, 3:7] / np.linalg.norm(states[:, 3:7], axis=1, keepdims=True)
-    origin = states[:, 0:3] - _rotate(q, np.broadcast_to(com, (len(q), 3)))
+    origin = states[:, 0:3] - quat_rotate(q, np.broadcast_to(com, (len(q), 3)))
     return np.concatenate([origin, q], axis=1).astype(np.float32)
-
-
-def command_to_thrust(vehicle, cmd: np.ndarray) -> np.ndarray:
-    """The default thrust curve (spec/vehicle.md): commands (N, T) -> thrust [N] (N, T)."""
-    a = np.clip(np.atleast_2d(cmd), -1.0, 1.0)
-    db = vehicle.thruster_dead_band
-    s = np.clip((np.abs(a) - db) / (1.0 - db), 0.0, None) ** vehicle.thruster_exponent
-    return np.where(a > 0, vehicle.thruster_max_fwd * s, -vehicle.thruster_max_rev * s)
 
 
 def thruster_lines(vehicle, states: np.ndarray, thrust: np.ndarray, scale: float = THRUST_SCALE):
@@ -66,8 +53,8 @@ def thruster_lines(vehicle, states: np.ndarray, thrust: np.ndarray, scale: float
     q = np.broadcast_to(q, (len(states), vehicle.num_thrusters, 4))
     r = np.broadcast_to(vehicle.thruster_pos - vehicle.com, q.shape[:2] + (3,))
     d = np.broadcast_to(vehicle.thruster_dir, q.shape[:2] + (3,))
-    p = states[:, None, 0:3] + _rotate(q, r)
-    end = p - _rotate(q, d) * (thrust[..., None] * scale)
+    p = states[:, None, 0:3] + quat_rotate(q, r)
+    end = p - quat_rotate(q, d) * (thrust[..., None] * scale)
     col = np.where(thrust[..., None] >= 0, (1.0, 0.12, 0.0), (0.0, 0.12, 1.0))
     return p.reshape(-1, 3), end.reshape(-1, 3), col.reshape(-1, 3)
 

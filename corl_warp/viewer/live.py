@@ -56,7 +56,7 @@ class LiveApp:
                  start_state: np.ndarray | None = None, loop: bool = True, initial_commands=None):
         self.v, self.sim, self.pattern, self.controller, self.loop = viewer, sim, pattern, controller, loop
         self.vehicle = sim.vehicle
-        viewer.set_vehicles(self.vehicle, 1, model=sim.model)
+        viewer.set_vehicles(self.vehicle, 1, model=sim.newton_model)
         if scene is not None:
             viewer.show_scene(scene)
         if pattern is not None:
@@ -83,7 +83,7 @@ class LiveApp:
             def _(_e):
                 self._reset_requested = True
         self._reset_requested = False
-        viewer.add_text("drag model", drag_model_name(sim.hydro))
+        viewer.add_text("drag model", drag_model_name(sim.hydro_model))
         viewer.add_number("time [s]")
         viewer.add_number("speed [m/s]")
         viewer.add_number("distance to goal [m]")
@@ -137,7 +137,7 @@ class LiveApp:
         v.begin(self.t)
         v.log_state(self.sim.state_0)
         v.push_trail("0", s[0:3], VEHICLE_COLORS[0])
-        v.log_thrust("0", s, self.sim.thrust.numpy()[0])
+        v.log_thrust("0", s, self.sim.control.thrust.numpy()[0])
         v.set_numbers(**{"time [s]": self.t, "speed [m/s]": np.linalg.norm(s[7:10]), "control effort [s]": self.effort,
                          "distance to goal [m]": self.mission.distance(s) if self.mission is not None else 0.0})
         v.follow_camera(s[0:3])

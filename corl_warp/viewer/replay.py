@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from ..missions import Pattern, track
-from .core import VEHICLE_COLORS, VehicleViewer, command_to_thrust
+from ..thrust import thrust_curve
+from .core import VEHICLE_COLORS, VehicleViewer
 
 __all__ = ["LogTrack", "load_track", "replay_logs", "ReplayApp"]
 
@@ -120,7 +121,7 @@ class ReplayApp:
             lo = tr.index(t - TRAIL_SECONDS)
             v.set_trail(f"{k}", tr.states[lo:i + 1, 0:3], VEHICLE_COLORS[k % len(VEHICLE_COLORS)], TRAIL_POINTS)
             if tr.cmd.shape[1] == self.vehicle.num_thrusters:
-                v.log_thrust(f"{k}", tr.states[i], command_to_thrust(self.vehicle, tr.cmd[i]))
+                v.log_thrust(f"{k}", tr.states[i], thrust_curve(self.vehicle, tr.cmd[i]))
             numbers[f"speed{sfx} [m/s]"] = np.linalg.norm(tr.states[i, 7:10])
             numbers[f"control effort{sfx} [s]"] = tr.effort[i]
             if self.missions:

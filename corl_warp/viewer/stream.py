@@ -41,7 +41,7 @@ def stream_worlds(viewer, sim, worlds=(0,), goals: np.ndarray | None = None, t: 
     worlds = [int(w) for w in worlds]
     key = (id(sim), tuple(worlds), tuple(spacing))
     if getattr(viewer, "_stream_key", None) != key:
-        viewer.set_vehicles(sim.vehicle, sim.num_worlds, model=sim.model, colors=None)
+        viewer.set_vehicles(sim.vehicle, sim.num_worlds, model=sim.newton_model, colors=None)
         viewer.viewer.set_visible_worlds(worlds)
         viewer.viewer.set_world_offsets(tuple(float(s) for s in spacing))
         off = viewer.viewer.world_offsets
@@ -58,7 +58,7 @@ def stream_worlds(viewer, sim, worlds=(0,), goals: np.ndarray | None = None, t: 
         if trail:
             viewer.push_trail(f"world_{w}", shown[i, 0:3], VEHICLE_COLORS[i % len(VEHICLE_COLORS)], length=200)
     if thrust:
-        viewer.log_thrust("stream", shown, sim.thrust.numpy()[worlds])
+        viewer.log_thrust("stream", shown, sim.control.thrust.numpy()[worlds])
     if goals is not None:
         g = np.asarray(goals, dtype=np.float64)
         g = g[worlds] if g.ndim == 2 and len(g) == sim.num_worlds else g

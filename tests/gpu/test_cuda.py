@@ -74,7 +74,7 @@ def test_graph_capture_equals_eager_stepping():
         sim.set_states(states)
         sim.set_commands(cmd)
         sim.step(50)
-        assert sim.use_graph == graph and (sim._graph is not None) == graph
+        assert sim.use_graph == graph and sim.has_graph == graph
         out.append(sim.states())
     np.testing.assert_allclose(out[1], out[0], rtol=0, atol=1e-6)
 
@@ -127,7 +127,7 @@ def test_sdm_runs_inside_a_captured_graph(small_sdm):
             sim.set_states(identity_states(n, nu=np.tile([0.5, 0.1, 0, 0, 0, 0.3], (n, 1))))
             sim.set_commands(np.tile([0.5, 0.5, 0, 0, 0, 0], (n, 1)))
             sim.step(20)
-        assert sims[1]._graph is not None
+        assert sims[1].has_graph
         np.testing.assert_allclose(sims[1].states(), sims[0].states(), rtol=0, atol=1e-5)
 
 
