@@ -30,7 +30,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..vehicle import Vehicle
     from .params import HydroParams
 
-__all__ = ["Param", "Effect", "EFFECTS", "register", "make_effect"]
+__all__ = ["Param", "Effect", "EFFECTS", "register", "make_effect", "WATER_PARAMS"]
 
 @dataclass(frozen=True)
 class Param:
@@ -49,6 +49,13 @@ class Param:
     def size(self) -> int:
         return int(np.prod(self.shape)) if self.shape else 1
 
+
+#: the water's density and viscosity, parameters of the effects that model the flow around the hull
+#: (their defaults are the vehicle's water)
+WATER_PARAMS = (
+    Param("rho", (), "kg/m^3", "fluid density", lo=0.0),
+    Param("mu", (), "Pa s", "fluid dynamic viscosity", lo=0.0),
+)
 
 EFFECTS: dict[str, type["Effect"]] = {}
 

@@ -31,7 +31,7 @@ import warp as wp
 from ..errors import InputError
 from .added_mass import added_mass_coriolis
 from .arrays import float_rows
-from .base import Effect, Param, register
+from .base import WATER_PARAMS, Effect, Param, register
 from .frames import add_body_wrench, relative_twist
 
 __all__ = ["HullDrag", "hull_panels", "ellipsoid_added_mass", "eval_hull_drag"]
@@ -140,8 +140,7 @@ class HullDrag(Effect):
     name = "hull_drag"
     role = "hydrodynamic"
     params = (
-        Param("rho", (), "kg/m^3", "fluid density", lo=0.0),
-        Param("mu", (), "Pa s", "fluid dynamic viscosity", lo=0.0),
+        *WATER_PARAMS,
         Param("cp", (), "-", "windward pressure coefficient", lo=0.0, hi=2.0),
         Param("cb", (), "-", "leeward base-suction coefficient", lo=0.0, hi=2.0),
         Param("cf", (), "-", "skin-friction coefficient", lo=0.0, hi=0.1),

@@ -13,7 +13,7 @@ from __future__ import annotations
 import warp as wp
 
 from .arrays import float_rows
-from .base import Effect, Param, register
+from .base import WATER_PARAMS, Effect, register
 from .frames import add_body_wrench, relative_twist
 
 __all__ = ["InertiaBox", "box_sides", "eval_inertia_box"]
@@ -87,10 +87,7 @@ class InertiaBox(Effect):
 
     name = "inertia_box"
     role = "hydrodynamic"
-    params = (
-        Param("rho", (), "kg/m^3", "fluid density", lo=0.0),
-        Param("mu", (), "Pa s", "fluid dynamic viscosity", lo=0.0),
-    )
+    params = WATER_PARAMS
 
     def defaults(self, vehicle):
         return {"rho": vehicle.water_density, "mu": vehicle.water_viscosity}

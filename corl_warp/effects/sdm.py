@@ -20,7 +20,6 @@ SDM extrapolates, and users must know.
 
 from __future__ import annotations
 
-import numpy as np
 import warp as wp
 
 from ..errors import InputError
