@@ -76,10 +76,11 @@ class Effect:
     params: ClassVar[tuple[Param, ...]] = ()
     #: groups of parameters of which exactly one may be given (e.g. d | d_pos + d_neg)
     alternatives: ClassVar[tuple[tuple[str, ...], ...]] = ()
+    #: the simulator this effect is bound to (set by :meth:`bind`), None before
+    sim: "Simulator | None" = None
 
     def __init__(self, vehicle: "Vehicle", values: dict | None = None, where: str = ""):
         self.vehicle = vehicle
-        self.sim: "Simulator | None" = None  # set by bind
         self.where = where or f"effect '{self.name}'"
         self.values: dict[str, np.ndarray] = {}
         given = dict(values or {})

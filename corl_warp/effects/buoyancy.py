@@ -52,7 +52,12 @@ def eval_buoyancy(state, volume: wp.array, cob: wp.array, rho_g: float, body_f: 
 # -- effect --------------------------------------------------------------------------------
 @register
 class Buoyancy(Effect):
-    """f = R^T (0, 0, rho g V) at the COB; moment r_b x f. rho, g from the vehicle's water."""
+    """f = R^T (0, 0, rho g V) at the COB; moment r_b x f. rho, g from the vehicle's water.
+
+    Once bound, ``volume_array`` (W,) [m^3] and ``cob_array`` (W,) vec3 [m, body frame, from the
+    COM] are the device arrays the kernel reads (W = 1 or one row per world); writing into them
+    in place (domain randomisation) keeps a captured CUDA graph valid.
+    """
 
     name = "buoyancy"
     role = "hydrostatic"
@@ -67,9 +72,9 @@ class Buoyancy(Effect):
     def bind(self, sim):
         super().bind(sim)
         n = sim.num_worlds
-        self._volume = float_rows(self.world_values("volume", n), sim.device)
-        self._cob = vec3_rows(self.world_values("cob", n), sim.device)
+        self.volume_array = float_rows(self.world_values("volume", n), sim.device)
+        self.cob_array = vec3_rows(self.world_values("cob", n), sim.device)
         self._rho_g = float(self.vehicle.water_density * self.vehicle.gravity)
 
     def apply(self, model, state, params):
-        eval_buoyancy(state, self._volume, self._cob, self._rho_g, state.body_f)
+        eval_buoyancy(state, self.volume_array, self.cob_array, self._rho_g, state.body_f)

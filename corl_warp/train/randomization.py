@@ -122,4 +122,4 @@ def buoyancy_arrays(effect) -> tuple[wp.array, wp.array]:
     """The bound buoyancy effect's per-world device arrays (volume (N,) [m^3], cob (N,) vec3 [m]).
 
     Written in place by the env's reset kernel, so a captured CUDA graph stays valid."""
-    return effect._volume, effect._cob
+    return effect.volume_array, effect.cob_array
