@@ -21,9 +21,10 @@ from corl_warp.diagnose import add_effect, add_effect_table, diagnose_logs, diag
 from corl_warp.diagnose.candidates import VOCABULARY
 from corl_warp.diagnose.select import make_folds
 from corl_warp.diagnose.synthetic import COUPLED, HIDDEN, M_A, C, D, hidden_effect_case
-from corl_warp.diagnose.weak import WeakForm, fast_lag_states
 from corl_warp.model import model_from_effects
+from corl_warp.sysid.lag import lag_states
 from corl_warp.sysid.replay import Trial, load_trials
+from corl_warp.sysid.weakform import WeakForm
 
 SEED = 1
 HALF = 0.5  # adding the top effect must cut the held-out error at least in half
@@ -57,7 +58,7 @@ def test_lag_state_and_folds():
     rng = np.random.default_rng(0)
     target = rng.normal(size=(40, 6))
     for t in (0.02 * np.arange(40), np.cumsum(rng.uniform(0.01, 0.05, 40))):
-        np.testing.assert_allclose(fast_lag_states(t, target, 0.15), _lag_loop(t, target, 0.15), atol=1e-12)
+        np.testing.assert_allclose(lag_states(t, target, 0.15), _lag_loop(t, target, 0.15), atol=1e-12)
     still = np.zeros(13)
     still[6] = 1.0
     trials = [Trial("s", str(i), 0.02 * np.arange(n), np.tile(still, (n, 1)), np.zeros((n, 6)), np.arange(n))

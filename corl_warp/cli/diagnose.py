@@ -15,6 +15,8 @@ __all__ = ["register"]
 
 
 def register(subparsers) -> None:
+    from ..diagnose.defaults import ADD_BLOCKS, FOLDS, HORIZON, NULL_REPLICATES, PERMUTATIONS, WINDOW
+
     p = subparsers.add_parser(
         "diagnose", help="find where a model fails on logs or a wrench table and which effect is missing",
         description="Compare a model with trajectory logs (or a wrench table), show where its residual is large "
@@ -22,7 +24,7 @@ def register(subparsers) -> None:
                     "of the vocabulary by the held-out share of the residual they explain, with a significance "
                     "verdict calibrated against a null; optionally add the best one and measure the held-out "
                     "error before and after.")
-    p.add_argument("logs", nargs="*", metavar="LOG", help="trajectory logs, CSV or Parquet (spec/data-formats.md)")
+    p.add_argument("logs", nargs="*", metavar="LOG", help="trajectory logs, CSV or Parquet (docs/spec/data-formats.md)")
     p.add_argument("--table", metavar="T.csv", default=None, help="diagnose on a wrench table instead of logs")
     p.add_argument("--model", required=True, metavar="M.toml", help="the model file to diagnose")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for report.json, report.html and figures")
@@ -34,15 +36,18 @@ def register(subparsers) -> None:
                         "added-mass parameters)")
     p.add_argument("--candidates", default=None,
                    help="comma-separated candidate effects (default: the whole vocabulary)")
-    p.add_argument("--window", type=float, default=1.0, help="weak-form window [s] (default 1.0, hop half of it)")
-    p.add_argument("--folds", type=int, default=5, help="cross-validation blocks per trial (default 5)")
-    p.add_argument("--replicates", type=int, default=4,
-                   help="null replicates of the parametric bootstrap (logs; default 4)")
-    p.add_argument("--permutations", type=int, default=20, help="permutations of the null (tables; default 20)")
-    p.add_argument("--horizon", default="2.0",
-                   help="multiple-shooting horizon [s] of the velocity errors and the nonlinear fits (default 2.0)")
-    p.add_argument("--blocks", type=int, default=6,
-                   help="with --add: blocks per trial, even ones to fit, odd ones held out (default 6)")
+    p.add_argument("--window", type=float, default=WINDOW,
+                   help="weak-form window [s] (default %(default)s, hop half of it)")
+    p.add_argument("--folds", type=int, default=FOLDS, help="cross-validation blocks per trial (default %(default)s)")
+    p.add_argument("--replicates", type=int, default=NULL_REPLICATES,
+                   help="null replicates of the parametric bootstrap (logs; default %(default)s)")
+    p.add_argument("--permutations", type=int, default=PERMUTATIONS,
+                   help="permutations of the null (tables; default %(default)s)")
+    p.add_argument("--horizon", default=str(HORIZON),
+                   help="multiple-shooting horizon [s] of the velocity errors and the nonlinear fits "
+                        "(default %(default)s)")
+    p.add_argument("--blocks", type=int, default=ADD_BLOCKS,
+                   help="with --add: blocks per trial, even ones to fit, odd ones held out (default %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the noise injection and the null (default 0)")
     p.add_argument("--max-gap", type=float, default=1.0, help="largest time step inside a trial [s] (default 1.0)")
     p.set_defaults(func=_diagnose)

@@ -2,9 +2,9 @@
 
     corl-warp fit LOG... --model M.toml --free EFFECT[.param] ... --out FITTED.toml
 
-Linear effects (linear_drag, quadratic_drag, coupled_drag, net_buoyancy, added_mass) by weak-form
-least squares; current, cob_offset, thruster_lag, thruster_asymmetry by multiple-shooting
-nonlinear least squares through the simulator. Prints estimates with standard errors and 95%
+Effects linear in their coefficients (linear_drag, quadratic_drag, coupled_drag, net_buoyancy,
+added_mass, cob_offset, thruster_asymmetry) by weak-form least squares; current and thruster_lag by
+multiple-shooting nonlinear least squares through the simulator. Prints estimates with standard errors and 95%
 intervals, flags collinear parameters, writes the model (atomically) and FITTED.fit.json beside it.
 """
 
@@ -14,24 +14,28 @@ __all__ = ["register"]
 
 
 def register(subparsers) -> None:
+    from ..sysid.defaults import ESTIMATE_COND_LIMIT, HORIZON, MAX_NFEV, WINDOW
+
     p = subparsers.add_parser("fit", help="fit effect coefficients of a model to trajectory logs",
                               description="Estimate the named effects' coefficients (an effect the model lacks is "
                                           "added); write the fitted model and a sidecar JSON of uncertainties.")
-    p.add_argument("logs", nargs="+", metavar="LOG", help="trajectory logs, CSV or Parquet (spec/data-formats.md)")
+    p.add_argument("logs", nargs="+", metavar="LOG", help="trajectory logs, CSV or Parquet (docs/spec/data-formats.md)")
     p.add_argument("--model", required=True, metavar="M.toml", help="starting model file")
     p.add_argument("--free", action="append", required=True, metavar="EFFECT[.param]",
                    help="effect (default parameter) or effect.param to estimate; repeat, or give several "
                         "separated by commas (e.g. linear_drag,quadratic_drag current linear_drag.d_pos)")
     p.add_argument("--out", required=True, metavar="FITTED.toml", help="fitted model file (and FITTED.fit.json)")
-    p.add_argument("--window", type=float, default=1.0, help="weak-form window [s] (default 1.0, hop half of it)")
-    p.add_argument("--horizon", default="2.0", help="multiple-shooting window of the nonlinear fit [s] or 'trial' "
-                                                    "(default 2.0)")
+    p.add_argument("--window", type=float, default=WINDOW,
+                   help="weak-form window [s] (default %(default)s, hop half of it)")
+    p.add_argument("--horizon", default=str(HORIZON),
+                   help="multiple-shooting window of the nonlinear fit [s] or 'trial' (default %(default)s)")
     p.add_argument("--dt", type=float, default=None, help="simulator step [s] (default: the log step when uniform)")
     p.add_argument("--substeps", type=int, default=None,
                    help="physics substeps per step (default: 2, more to keep the substep <= 0.01 s)")
-    p.add_argument("--cond-limit", type=float, default=1e3,
-                   help="condition number above which parameters are flagged collinear (default 1e3)")
-    p.add_argument("--max-nfev", type=int, default=60, help="nonlinear fit: most function evaluations (default 60)")
+    p.add_argument("--cond-limit", type=float, default=ESTIMATE_COND_LIMIT,
+                   help="condition number above which parameters are flagged collinear (default %(default)g)")
+    p.add_argument("--max-nfev", type=int, default=MAX_NFEV,
+                   help="nonlinear fit: most function evaluations (default %(default)s)")
     p.add_argument("--max-gap", type=float, default=1.0, help="largest time step inside a trial [s] (default 1.0)")
     p.add_argument("--strict", action="store_true", help="exit with status 3 when a parameter is not identifiable")
     p.set_defaults(func=_fit)

@@ -14,19 +14,19 @@ From Python::
         write_model(added, "out", d.model)                  # out/model_plus_<effect>.toml
     write_log_report(d, "out", added)                       # report.json, report.html, PNGs
 
-Method, thresholds and definitions: :mod:`.logs` (pipeline), :mod:`.weak` (integral residual),
+Method, thresholds and definitions: :mod:`.logs` (pipeline), :mod:`corl_warp.sysid.weakform` (integral
+residual), :mod:`.weak` (sensor noise),
 :mod:`.candidates` (the effects as column groups), :mod:`.select` (held-out scoring, selection),
-:mod:`.null` (significance), :mod:`.where` (manoeuvres), :mod:`.add`, :mod:`.table`;
+:mod:`.null` (significance), :mod:`.where` (manoeuvres), :mod:`.add`, :mod:`.table`, :mod:`.defaults`;
 docs/diagnosis.md walks the loop.
 """
 
-from .add import AddResult, add_effect, write_model
-from .candidates import VOCABULARY
-from .logs import LogDiagnosis, diagnose_logs
-from .report import write_log_report, write_table_report
-from .table import TABLE_CANDIDATES, TableDiagnosis, add_effect_table, diagnose_table
-from .where import MANOEUVRES
+from .._lazy import lazy_names
 
-__all__ = ["VOCABULARY", "TABLE_CANDIDATES", "MANOEUVRES", "LogDiagnosis", "TableDiagnosis", "AddResult",
-           "diagnose_logs", "diagnose_table", "add_effect", "add_effect_table", "write_model", "write_log_report",
-           "write_table_report"]
+# imported on first use, so that the command line reads :mod:`.defaults` without loading the rest
+_WHERE = {"VOCABULARY": "candidates", "TABLE_CANDIDATES": "table", "MANOEUVRES": "where", "LogDiagnosis": "logs",
+          "TableDiagnosis": "table", "AddResult": "add", "diagnose_logs": "logs", "diagnose_table": "table",
+          "add_effect": "add", "add_effect_table": "table", "write_model": "add", "write_log_report": "report",
+          "write_table_report": "report"}
+__all__ = list(_WHERE)
+__getattr__, __dir__ = lazy_names(__name__, _WHERE)

@@ -6,13 +6,13 @@ test set, so both cover the whole of every trial. The effect is fitted on the tr
 with :func:`corl_warp.sysid.fit.fit_model`, the model's own drag and added-mass parameters
 refitted with it (``refit=True``):
 
-- a linear effect (linear_drag, quadratic_drag, coupled_drag, added_mass, net_buoyancy) together
-  with those parameters by weak-form least squares; where the model already has a current, COB
-  offset or thruster effect, those are then refitted by multiple shooting and the linear ones
-  once more;
-- cob_offset, current, thruster_lag, thruster_asymmetry (with the model's other effects of these
-  four) by multiple shooting, starting from the diagnosis' estimate, then the drag and added-mass
-  parameters by weak-form least squares with the new effect in place.
+- a linear effect (:data:`~corl_warp.sysid.regressors.LINEAR_EFFECTS`: linear_drag, quadratic_drag,
+  coupled_drag, added_mass, net_buoyancy, cob_offset, thruster_asymmetry) together with those
+  parameters by weak-form least squares; where the model already has a current or a thruster lag,
+  those are then refitted by multiple shooting and the linear ones once more;
+- current or thruster_lag (with the model's other effect of these two) by multiple shooting,
+  starting from the diagnosis' estimate, then the drag and added-mass parameters by weak-form
+  least squares with the new effect in place.
 
 Errors on the test blocks, per axis: velocity RMSE of multiple-shooting predictions over
 ``horizon`` (:func:`corl_warp.sysid.replay.replay`) and RMS of the window-mean weak-form
@@ -32,14 +32,17 @@ from typing import Sequence
 import numpy as np
 
 from ..errors import InputError, SimulationDiverged
+from ..sysid.regressors import FIT_SPECS, NONLINEAR_EFFECTS
 from ..sysid.replay import AXES, WRENCH_AXES, Trial
-from .candidates import LINEAR, NUISANCE, PARAM, VOCABULARY
+from ..sysid.stats import noise_levels
+from ..sysid.weakform import WeakForm
+from .candidates import NUISANCE, VOCABULARY
+from .defaults import ADD_BLOCKS, HORIZON, WINDOW
 from ._threads import single_threaded
-from .weak import WINDOW, WeakForm, attitude_noise, velocity_noise
+from .weak import attitude_noise
 
-__all__ = ["ADD_BLOCKS", "AddResult", "split_blocks", "fit_effect", "heldout_errors", "add_effect", "resolve_effect"]
+__all__ = ["AddResult", "split_blocks", "fit_effect", "heldout_errors", "add_effect", "resolve_effect"]
 
-ADD_BLOCKS = 6  # contiguous blocks per trial: even ones train, odd ones test
 MIN_BLOCK = 3.0  # [s] shorter blocks are dropped
 
 
@@ -103,11 +106,11 @@ def _start_model(model, effect: str, diagnosis=None):
     return model.with_effect(effect)
 
 
-def fit_effect(model, trials: Sequence[Trial], effect: str, *, refit: bool = True, window: float = 1.0,
-               horizon: float | None = 2.0, device=None, max_nfev: int = 40):
+def fit_effect(model, trials: Sequence[Trial], effect: str, *, refit: bool = True, window: float = WINDOW,
+               horizon: float | None = HORIZON, device=None, max_nfev: int = 40):
     """Fit ``effect`` (already in ``model``: its current values are the start) and, with ``refit``, the
     model's other fittable parameters (see the module docstring). Returns a FitResult."""
-    from ..sysid.fit import NONLINEAR_EFFECTS, fit_model
+    from ..sysid.fit import fit_model
 
     nuis = [n for n in NUISANCE if model.has(n) and n != effect] if refit else []
     others = [n for n in NONLINEAR_EFFECTS if model.has(n) and n != effect] if refit else []
@@ -115,7 +118,7 @@ def fit_effect(model, trials: Sequence[Trial], effect: str, *, refit: bool = Tru
     weak = dict(window=window, horizon=horizon, device=device, trials=trials)
     shooting = dict(weak, max_nfev=max_nfev)
     stages = []
-    if effect in LINEAR and effect not in NONLINEAR_EFFECTS:
+    if FIT_SPECS[effect].linear:
         stages.append(fit_model(model, None, [spec, *nuis], **weak))
         if others:
             stages.append(fit_model(stages[-1].model, None, others, **shooting))
@@ -235,7 +238,7 @@ class AddResult:
 
 @single_threaded
 def add_effect(model, trials: Sequence[Trial], effect: str, diagnosis=None, *, refit: bool = True,
-               window: float = WINDOW, horizon: float | None = 2.0, blocks: int = ADD_BLOCKS, device=None,
+               window: float = WINDOW, horizon: float | None = HORIZON, blocks: int = ADD_BLOCKS, device=None,
                noise: dict | None = None) -> AddResult:
     """Add ``effect`` (a vocabulary name or ``best``) to ``model``, fit it on the training blocks, measure
     the held-out errors before and after, and fit it on all of ``trials`` (see the module docstring)."""
@@ -247,7 +250,7 @@ def add_effect(model, trials: Sequence[Trial], effect: str, diagnosis=None, *, r
     train, test = split_blocks(trials, blocks)
     if noise is None:
         wf_all = WeakForm(trials, window)
-        s_nu, s_att = velocity_noise(trials), attitude_noise(trials)
+        s_nu, s_att = noise_levels(trials), attitude_noise(trials)
         sig = noise_weights(wf_all, model, s_nu, s_att, device=device) / np.mean(wf_all.phi_int)
         noise = {"velocity": dict(zip(AXES, map(float, s_nu))), "residual": dict(zip(WRENCH_AXES, map(float, sig)))}
     start = _start_model(model, effect, diagnosis)
@@ -256,7 +259,7 @@ def add_effect(model, trials: Sequence[Trial], effect: str, diagnosis=None, *, r
     after, ra = heldout_errors(train_fit.model, trials, test, horizon, window, noise, device)
     full = fit_effect(start, trials, effect, refit=refit, window=window, horizon=horizon, device=device)
     settings = {"blocks": blocks, "train_blocks": len(train), "test_blocks": sum(len(x) for x in test), "refit": refit,
-                "window": window, "horizon": horizon, "param": PARAM[effect]}
+                "window": window, "horizon": horizon, "param": FIT_SPECS[effect].params[0]}
     return AddResult(effect, status, full, train_fit, before, after, noise, settings,
                      replays={"before": rb, "after": ra})
 

@@ -1,12 +1,13 @@
 """Candidate effects as groups of weak-form columns (one group per vocabulary effect).
 
-A group holds what the effect would add to the weak-form residual y (:mod:`.weak`) per unit of
+A group holds what the effect would add to the weak-form residual y (:mod:`corl_warp.sysid.weakform`) per unit of
 each of its parameters, measured from ``base``: the effect's neutral value when the model
 lacks it (``status="missing"``), the model's own value when it has it (``status="present"``:
 are its parameters wrong?). Its contribution to y is ``offset + X @ delta`` with ``delta`` the
 parameter change from ``base``.
 
-Linear in their parameters (exact columns, ``offset = 0``): ``linear_drag`` d,
+Linear in their parameters (exact columns, ``offset = 0``; :data:`~corl_warp.sysid.regressors.LINEAR_EFFECTS`,
+columns from :meth:`~corl_warp.sysid.weakform.WeakForm.linear_columns`): ``linear_drag`` d,
 ``quadratic_drag`` c, ``coupled_drag`` C, ``added_mass`` m_a (through -int phi' nu and the
 C_A term), ``net_buoyancy`` delta_B, ``cob_offset`` delta_r (moment delta_r x R^T (0, 0, rho g V)),
 ``thruster_asymmetry`` k_rev (the reverse thrust, zero-order hold, through the model's lag).
@@ -26,27 +27,19 @@ from typing import Callable
 
 import numpy as np
 
-from ..sysid.fit import FORCING_MIN, _added_mass_regressors, _label, _wrench_regressors
-from ..sysid.replay import AXES, coriolis_terms, rotation_matrices
-from .weak import WeakForm, _wrench_roles, param_array, param_value
+from ..sysid.fit import FORCING_MIN
+from ..sysid.regressors import FIT_SPECS, param_array, param_labels
+from ..sysid.replay import AXES, coriolis_terms, mass_matrix
+from ..sysid.weakform import WeakForm
 
-__all__ = ["VOCABULARY", "NUISANCE", "LINEAR", "NONLINEAR", "Group", "build_groups", "fit_nonlinear",
-           "relative_velocity"]
+__all__ = ["VOCABULARY", "NUISANCE", "Group", "build_groups", "forcing_ratio", "fit_nonlinear"]
 
-#: the candidate effects the diagnosis tries (shared/spec/effects.md), in report order
+#: the candidate effects the diagnosis tries (docs/spec/effects.md), in report order
 VOCABULARY = ("quadratic_drag", "linear_drag", "added_mass", "current", "net_buoyancy", "cob_offset",
               "thruster_lag", "thruster_asymmetry", "coupled_drag")
 #: present effects whose parameters are refitted every time, as unpenalised nuisance columns
-#: (diagnosis.md, method step 2); their own verdict is their unique share at the end
+#: (docs/diagnosis.md, "How it decides"); their own verdict is their unique share at the end
 NUISANCE = ("linear_drag", "quadratic_drag", "added_mass")
-LINEAR = ("linear_drag", "quadratic_drag", "coupled_drag", "added_mass", "net_buoyancy", "cob_offset",
-          "thruster_asymmetry")
-NONLINEAR = ("current", "thruster_lag")
-PARAM = {"linear_drag": "d", "quadratic_drag": "c", "coupled_drag": "C", "added_mass": "m_a", "net_buoyancy": "delta_B",
-         "cob_offset": "delta_r", "thruster_asymmetry": "k_rev", "current": "v_c", "thruster_lag": "tau_lag"}
-NEUTRAL = {"linear_drag": np.zeros(6), "quadratic_drag": np.zeros(6), "coupled_drag": np.zeros(126),
-           "added_mass": np.zeros(6), "net_buoyancy": np.zeros(1), "cob_offset": np.zeros(3),
-           "thruster_asymmetry": np.ones(1), "current": np.zeros(3), "thruster_lag": np.zeros(1)}
 LAG_GRID = (0.02, 0.05, 0.1, 0.2, 0.4)  # [s] starting values tried for thruster_lag
 LAG_MAX = 2.0  # [s]
 CURRENT_MAX = 3.0  # [m/s] per component
@@ -75,14 +68,18 @@ class Group:
     def size(self) -> int:
         return self.X.shape[2]
 
+    @property
+    def param_key(self) -> str:
+        """The parameter whose range and shape the coefficients have (``d_pos`` for linear drag)."""
+        return "d_pos" if self.param in ("d", "d_pos+d_neg") else self.param
+
     def delta_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """(lo, hi) (P,) of the coefficients: the parameter's allowed range (e.g. drag and added mass >= 0,
         a lag >= 0) minus ``base``. Fits keep to them, so that a physically impossible value (a negative
         added mass that scales the noise away) cannot explain anything."""
         from ..effects import EFFECTS
 
-        name = "d_pos" if self.param in ("d", "d_pos+d_neg") else self.param
-        p = EFFECTS[self.effect].param(name)
+        p = EFFECTS[self.effect].param(self.param_key)
         return np.full(self.size, p.lo) - self.base, np.full(self.size, p.hi) - self.base
 
     def values(self, delta: np.ndarray) -> np.ndarray:
@@ -105,66 +102,32 @@ class Group:
         self.theta = theta
 
 
-def relative_velocity(model, states: np.ndarray, R: np.ndarray, v_c=None) -> np.ndarray:
-    """(n, 6) nu_r = (v - R^T v_c, w) for the model's current (or ``v_c``)."""
-    nu_r = states[:, 7:13].copy()
-    if v_c is None and model.has("current"):
-        v_c = param_array(model, "current", "v_c", np.zeros(3))
-    if v_c is not None:
-        nu_r[:, :3] -= np.einsum("nji,j->ni", R, np.asarray(v_c, dtype=np.float64))
-    return nu_r
-
-
-def _labels(effect: str, param: str, shape: tuple) -> list[str]:
-    return [_label(effect, param, idx, shape) for idx in (np.ndindex(*shape) if shape else [()])]
-
-
 def build_groups(wf: WeakForm, model, states: np.ndarray | None = None, effects=VOCABULARY, device=None,
                  sigma_att: float = 0.0) -> dict[str, Group]:
     """Groups of every effect in ``effects`` for ``model`` on ``states`` (default: the measured ones).
     ``sigma_att`` [rad]: the attitude noise, below :data:`TILT_MIN` times which the roll/pitch is no signal."""
     states = wf.states if states is None else states
-    R = wf.R if states is wf.states else rotation_matrices(states[:, 3:7])
-    nu = states[:, 7:13]
-    nu_r = relative_velocity(model, states, R)
+    motion = wf.motion(model, states)
+    R = motion.R
     vehicle = model.vehicle
-    tau_lag = param_value(model, "thruster_lag", "tau_lag", 0.0)
-    k_rev = param_value(model, "thruster_asymmetry", "k_rev", 1.0)
+    tau_lag = float(param_array(model, "thruster_lag", "tau_lag"))
+    k_rev = float(param_array(model, "thruster_asymmetry", "k_rev"))
     out: dict[str, Group] = {}
     for eff in effects:
+        spec = FIT_SPECS[eff]
         present = model.has(eff)
         status = "present" if present else "missing"
-        par = PARAM[eff]
+        par = spec.params[0]
         if eff == "linear_drag" and present:
             e = model.effect(eff)
             if not np.array_equal(e.values["d_pos"], e.values["d_neg"]):
                 par = "d_pos+d_neg"
-        if present:
-            if par == "d_pos+d_neg":
-                base = np.concatenate([param_array(model, eff, "d_pos", np.zeros(6)),
-                                       param_array(model, eff, "d_neg", np.zeros(6))])
-            elif eff == "linear_drag":
-                base = param_array(model, eff, "d_pos", np.zeros(6))
-            else:
-                base = param_array(model, eff, par, NEUTRAL[eff]).reshape(-1)
-        else:
-            base = NEUTRAL[eff].copy()
-        if eff in ("linear_drag", "quadratic_drag", "coupled_drag", "net_buoyancy"):
-            if par == "d_pos+d_neg":
-                reg = np.concatenate([_wrench_regressors(eff, "d_pos", nu_r, R),
-                                      _wrench_regressors(eff, "d_neg", nu_r, R)], axis=1)
-                labels = _labels(eff, "d_pos", (6,)) + _labels(eff, "d_neg", (6,))
-            else:
-                reg = _wrench_regressors(eff, par, nu_r, R)  # (n, P, 6)
-                shape = {"coupled_drag": (6, 21), "net_buoyancy": ()}.get(eff, (6,))
-                labels = _labels(eff, par, shape)
-            X = wf.integrate(np.ascontiguousarray(reg.transpose(0, 2, 1)))
-            out[eff] = Group(eff, status, par, labels, base, X)
-        elif eff == "added_mass":
-            am = _added_mass_regressors(nu, nu_r)  # (n, 6 m, 6 axes): C_A(e_m) nu_r
-            X = -wf.integrate(np.ascontiguousarray(am.transpose(0, 2, 1)))
-            X += wf.integrate_d(np.einsum("nm,mk->nkm", nu, np.eye(6)))
-            g = Group(eff, status, par, _labels(eff, par, (6,)), base, X)
+        pars = ("d_pos", "d_neg") if par == "d_pos+d_neg" else (par,)
+        base = np.concatenate([param_array(model, eff, p).reshape(-1) for p in pars])
+        if spec.linear:
+            X = np.concatenate([wf.linear_columns(model, eff, p, motion) for p in pars], axis=2)
+            g = out[eff] = Group(eff, status, par, [lab for p in pars for lab in param_labels(eff, p)], base, X)
+        if eff == "added_mass":
             ratio = forcing_ratio(wf, model, states, device)
             weak = [m for m in range(6) if ratio[m] < FORCING_MIN]
             if weak:  # no known force on the axis: only drag / mass is observable there
@@ -175,35 +138,23 @@ def build_groups(wf: WeakForm, model, states: np.ndarray | None = None, effects=
                                  "e.g. coast-down data) and is not fitted")
                 if len(weak) == 6:
                     g.notes[-1] = "not identifiable: " + g.notes[-1]
-            out[eff] = g
         elif eff == "cob_offset":
             up = R[:, 2, :]  # R^T e_z
-            lift = vehicle.water_density * vehicle.gravity * vehicle.volume
-            reg = np.zeros((len(states), 6, 3))
-            for k in range(3):
-                ek = np.zeros(3)
-                ek[k] = 1.0
-                reg[:, 3:, k] = lift * np.cross(ek, up)
-            g = Group(eff, status, par, _labels(eff, par, (3,)), base, wf.integrate(reg))
             tilt = float(np.sqrt(np.mean(np.sum(up[:, :2] ** 2, axis=1))))
             if tilt < TILT_MIN * sigma_att * np.sqrt(2.0):
                 g.X[:, :, 2] = 0.0  # delta_r_z x up vanishes when level: its column would be attitude noise
                 g.notes.append(f"no roll or pitch beyond the attitude noise (tilt RMS {tilt:.2g} rad): the vertical "
                                f"COB offset is not observable and is not fitted")
-            out[eff] = g
         elif eff == "thruster_asymmetry":
-            col = wf.integrate_thrust(vehicle, wf.thrust_nodes(vehicle, tau_lag, 1.0, part="rev"))
-            g = Group(eff, status, par, _labels(eff, par, ()), base, col[:, :, None])
             if not np.any(wf.cmd < -vehicle.thruster_dead_band.min()):
                 g.notes.append("no reverse commands: the reverse-thrust factor is not observable")
-            out[eff] = g
         elif eff == "thruster_lag":
             nodes0 = wf.integrate_thrust(vehicle, wf.thrust_nodes(vehicle, tau_lag, k_rev))
 
             def f_lag(theta, _n0=nodes0):
                 return wf.integrate_thrust(vehicle, wf.thrust_nodes(vehicle, float(theta[0]), k_rev)) - _n0
 
-            g = Group(eff, status, par, _labels(eff, par, ()), base, np.zeros((wf.num_windows, 6, 1)),
+            g = Group(eff, status, par, param_labels(eff, par), base, np.zeros((wf.num_windows, 6, 1)),
                       nonlinear=True, f=f_lag, lo=np.zeros(1), hi=np.full(1, LAG_MAX))
             out[eff] = g
         elif eff == "current":
@@ -215,18 +166,9 @@ def forcing_ratio(wf: WeakForm, model, states: np.ndarray, device=None) -> np.nd
     """(6,) per axis: norm of the known forcing (thrust, hydrostatics and weight) over the norm of the
     inertia term int phi' M nu. Near 0, the data are unforced on that axis (coast-down): the mass scale is
     confounded with the drag, and refitting the added mass would only scale the noise away."""
-    from ..sysid.replay import mass_matrix
-
-    vehicle = model.vehicle
-    sim = wf.simulator(model, device)
-    R = wf.R if states is wf.states else rotation_matrices(states[:, 3:7])
-    static = _wrench_roles(sim, states, ("hydrostatic",))
-    static[:, :3] += -vehicle.mass * vehicle.gravity * R[:, 2, :]
-    tau_lag = param_value(model, "thruster_lag", "tau_lag", 0.0)
-    k_rev = param_value(model, "thruster_asymmetry", "k_rev", 1.0)
-    known = wf.integrate(static) + wf.integrate_thrust(vehicle, wf.thrust_nodes(vehicle, tau_lag, k_rev))
-    m_a = param_array(model, "added_mass", "m_a", np.zeros(6)) if model.has("added_mass") else None
-    inertia = wf.integrate_d(states[:, 7:13] @ mass_matrix(vehicle, m_a).T)
+    static = wf.state_wrench(model, states, device, roles=("hydrostatic",))  # and the weight
+    known = wf.integrate(static) + wf.model_thrust(model)
+    inertia = wf.integrate_d(states[:, 7:13] @ mass_matrix(model.vehicle, param_array(model, "added_mass")).T)
     return np.linalg.norm(known, axis=0) / np.maximum(np.linalg.norm(inertia, axis=0), 1e-300)
 
 
@@ -241,7 +183,7 @@ def _current_group(wf: WeakForm, model, states, R, status, base, device) -> Grou
     def contribution(v_c):
         sim.set_world_param("current", np.asarray(v_c, dtype=np.float32).reshape(1, 3))
         try:
-            hydro = _wrench_roles(sim, states, ("hydrodynamic",)) if has_drag else 0.0
+            hydro = wf.state_wrench(model, states, device, ("hydrodynamic",), weight=False) if has_drag else 0.0
         finally:
             sim.set_world_param("current", param_array(model, "current", "v_c", np.zeros(3)).reshape(1, 3))
         return hydro - coriolis_terms(vehicle, nu, R, m_a, v_c)
@@ -251,7 +193,7 @@ def _current_group(wf: WeakForm, model, states, R, status, base, device) -> Grou
     def f_current(theta):
         return wf.integrate(contribution(theta) - ref)
 
-    g = Group("current", status, "v_c", _labels("current", "v_c", (3,)), base, np.zeros((wf.num_windows, 6, 3)),
+    g = Group("current", status, "v_c", param_labels("current", "v_c"), base, np.zeros((wf.num_windows, 6, 3)),
               nonlinear=True, f=f_current, lo=np.full(3, -CURRENT_MAX), hi=np.full(3, CURRENT_MAX))
     if not has_drag and m_a is None:
         g.notes.append("the model has no drag or added mass for a current to act on")

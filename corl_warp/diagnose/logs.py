@@ -1,8 +1,8 @@
 """Diagnose a model on trajectory logs: where it fails, and which effect of the vocabulary is missing.
 
-Pipeline (shared/notes/diagnosis.md, "a method that worked"):
+Pipeline (docs/diagnosis.md, "How it decides"):
 
-1. the weak-form residual y of the model on every window (:mod:`.weak`), each axis divided by
+1. the weak-form residual y of the model on every window (:mod:`corl_warp.sysid.weakform`), each axis divided by
    its noise level, measured by re-running the residual on the log with extra white noise at
    the estimated sensor levels (noise injection: y is nearly linear in the measurement noise);
 2. one group of columns per candidate effect (:mod:`.candidates`); the model's own drag and
@@ -27,17 +27,18 @@ import numpy as np
 from ..errors import InputError, SimulationDiverged
 from ..sysid.replay import AXES, WRENCH_AXES, Trial, load_trials
 from .candidates import NUISANCE, VOCABULARY, Group, build_groups
-from .null import NULL_REPLICATES, NullCalibration, apply_nuisance, calibrate
-from .select import FOLDS, Scorer, Selection, select_effects
+from ..sysid.stats import noise_levels
+from ..sysid.weakform import WeakForm
+from .defaults import FOLDS, HORIZON, NULL_REPLICATES, WINDOW
+from .null import NullCalibration, apply_nuisance, calibrate
+from .select import CANDIDATE_COND_LIMIT, Scorer, Selection, select_effects
 from ._threads import single_threaded
-from .weak import WINDOW, WeakForm, attitude_noise, perturb_states, velocity_noise
+from .weak import attitude_noise, perturb_states
 from .where import MANOEUVRES, dependence, manoeuvres, per_group_rms
 
-__all__ = ["MIN_WINDOWS", "COND_LIMIT", "HORIZON", "LogDiagnosis", "diagnose_logs", "noise_weights"]
+__all__ = ["MIN_WINDOWS", "LogDiagnosis", "diagnose_logs", "noise_weights"]
 
 MIN_WINDOWS = 20  # fewer weak-form windows than this (about 10 s of data): too short to tell
-COND_LIMIT = 1.0e6  # condition number of [nuisance, candidate] above which a candidate is not identifiable
-HORIZON = 2.0  # [s] multiple-shooting horizon of the velocity errors
 INCONCLUSIVE = 0.5  # a null threshold above this: the data cannot tell for that candidate
 CLEAN_MARGIN = 1.15  # residual/noise ratio within this factor of the null's largest: "within the noise"
 NOISE_SEED = 20240611
@@ -152,7 +153,7 @@ def diagnose_logs(model, logs: Sequence | None = None, *, window: float = WINDOW
         return LogDiagnosis(model, trials, "too_short", msg, [], {"windows": n_windows, "duration": duration}, {},
                             settings, wf=wf)
 
-    sigma_nu, sigma_att = velocity_noise(trials), attitude_noise(trials)
+    sigma_nu, sigma_att = noise_levels(trials), attitude_noise(trials)
     y = wf.residual(model, device=device)
     sigma = noise_weights(wf, model, sigma_nu, sigma_att, y=y, device=device)
     groups = build_groups(wf, model, effects=tuple(dict.fromkeys([*NUISANCE, *effects])), device=device,
@@ -171,12 +172,12 @@ def diagnose_logs(model, logs: Sequence | None = None, *, window: float = WINDOW
         cond[name] = scorer.condition([*nuisance, g]) if not g.nonlinear else float("nan")
         blocked = any(n.startswith("not identifiable") or n.startswith("no reverse") or n.startswith("the model has no")
                       for n in g.notes)
-        allowed[name] = not blocked and (g.nonlinear or name == "coupled_drag" or cond[name] < COND_LIMIT)
+        allowed[name] = not blocked and (g.nonlinear or name == "coupled_drag" or cond[name] < CANDIDATE_COND_LIMIT)
     sel = select_effects(scorer, nuisance, groups, null.thresholds, allowed)
     for name, g in groups.items():
         if g.nonlinear:
             cond[name] = scorer.condition([*nuisance, g])
-            if name not in sel.selected and not (cond[name] < COND_LIMIT):
+            if name not in sel.selected and not (cond[name] < CANDIDATE_COND_LIMIT):
                 allowed[name] = False
     classes = manoeuvres(wf, model.vehicle)
     ranking = _ranking(scorer, nuisance, groups, sel, null, allowed, cond)

@@ -8,7 +8,7 @@ sensor noise at the levels estimated from the measured log (body velocities from
 differences, attitude from the second differences of the rotation increments) and goes
 through the same pipeline as the data: weak-form residual, candidate groups, blocked
 cross-validation. Whatever a candidate "explains" there is noise, errors in the variables
-(noisy attitude makes a spurious COB offset, diagnosis.md failure mode 5) or quadrature
+(noisy attitude makes a spurious COB offset) or quadrature
 artefacts. A candidate's threshold is :data:`NULL_SCALE` times the largest explained fraction
 it reaches over the replicates, and at least :data:`MIN_FRACTION`.
 """
@@ -22,14 +22,15 @@ import numpy as np
 
 from ..errors import SimulationDiverged
 from ..sysid.replay import Trial, clone_model, default_grid
+from ..sysid.weakform import WeakForm
 from .candidates import NUISANCE, VOCABULARY, Group, build_groups
+from .defaults import FOLDS, NULL_REPLICATES
 from .select import Scorer, present_shares, round_one_scores
-from .weak import WeakForm, perturb_states
+from .weak import perturb_states
 
-__all__ = ["NULL_REPLICATES", "NULL_SCALE", "MIN_FRACTION", "NullCalibration", "apply_nuisance", "simulate_like",
+__all__ = ["NULL_SCALE", "MIN_FRACTION", "NullCalibration", "apply_nuisance", "simulate_like",
            "calibrate"]
 
-NULL_REPLICATES = 4  # parametric-bootstrap replicates
 NULL_SCALE = 1.5  # threshold = this times the largest null explained fraction
 MIN_FRACTION = 0.02  # the smallest threshold: an effect must explain at least 2% of the held-out residual
 
@@ -132,8 +133,6 @@ def calibrate(wf: WeakForm, null_model, sigma: np.ndarray, sigma_nu: np.ndarray,
               replicates: int = NULL_REPLICATES, seed: int = 0, device=None, effects=VOCABULARY,
               folds: int | None = None) -> NullCalibration:
     """Run the parametric bootstrap (see the module docstring) and derive the thresholds."""
-    from .select import FOLDS
-
     rng = np.random.default_rng(seed)
     sims, dt, substeps = simulate_like(null_model, wf.trials, replicates, device)
     scores: dict[str, list[float]] = {}

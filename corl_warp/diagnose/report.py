@@ -43,7 +43,7 @@ def json_safe(x):
 
 def log_figures(diag) -> dict[str, bytes]:
     """PNG figures of a log diagnosis."""
-    from ..sysid.compare import Comparison, _traces_figure
+    from ..sysid.compare import Comparison, traces_figure
 
     if diag.wf is None or diag.y is None:
         return {}
@@ -62,13 +62,13 @@ def log_figures(diag) -> dict[str, bytes]:
     if diag.replay is not None:
         name = diag.model.path.stem if diag.model.path else "model"
         comp = Comparison({name: diag.replay}, horizon=diag.settings["horizon"])
-        out["traces.png"] = plots.png(_traces_figure(comp, max_trials=2))
+        out["traces.png"] = plots.png(traces_figure(comp, max_trials=2))
     return out
 
 
 def add_figures(added, model_name: str = "nominal") -> dict[str, bytes]:
     """Held-out errors before and after adding an effect, and predicted traces of both models."""
-    from ..sysid.compare import Comparison, _traces_figure
+    from ..sysid.compare import Comparison, traces_figure
 
     keys = [("velocity_rmse", "held-out velocity RMSE [m/s, rad/s]", AXES),
             ("residual_rms", "held-out residual RMS [N, N m]", WRENCH_AXES)]
@@ -77,7 +77,7 @@ def add_figures(added, model_name: str = "nominal") -> dict[str, bytes]:
     rb, ra = added.replays.get("before"), added.replays.get("after")
     if rb is not None and ra is not None:
         comp = Comparison({model_name: rb, f"+ {added.effect}": ra}, horizon=added.settings["horizon"])
-        out[f"add_{added.effect}_traces.png"] = plots.png(_traces_figure(comp, max_trials=2))
+        out[f"add_{added.effect}_traces.png"] = plots.png(traces_figure(comp, max_trials=2))
     return out
 
 

@@ -1,4 +1,4 @@
-"""Held-out scoring of candidate effects and their selection (shared/notes/diagnosis.md, steps 2-4).
+"""Held-out scoring of candidate effects and their selection (docs/diagnosis.md, "How it decides", 3).
 
 The weak-form residual y (Nw windows x 6 axes) is divided per axis by its noise level
 sigma (so every equation has unit noise variance). Groups of columns are fitted by least
@@ -7,7 +7,7 @@ cross-validation within trials: each trial's windows are cut into ``folds`` cont
 block k of trial i is in the test set of fold (k + i) mod ``folds`` (rotated, so that the starts
 of all trials, e.g. the fast ends of coast-downs, are not held out together), and the windows
 next to a test block (which overlap it by half a window) are left out of that fold's training set. Leave-one-trial-out is not used: with
-single-axis trials it extrapolates the nuisance refit badly (diagnosis.md, failure mode 3).
+single-axis trials it extrapolates the nuisance refit badly.
 
 Selection: the present model's own parameters (:data:`.candidates.NUISANCE`) are always
 refitted, unpenalised. Forward selection then adds, one at a time, the candidate that removes
@@ -17,7 +17,7 @@ null threshold (:mod:`.null`), is at least :data:`ADD_MIN_REMAINING` of the rema
 fewer parameters is preferred (parsimony: e.g. ``added_mass`` over ``coupled_drag``, whose
 products contain the steady Munk term). Backward pruning then drops a selected effect whose
 unique share has fallen below :data:`DROP_MIN_INITIAL` of the initial energy (a proxy kept by
-greedy selection, failure mode 2).
+greedy selection alone).
 """
 
 from __future__ import annotations
@@ -28,12 +28,17 @@ from typing import Sequence
 import numpy as np
 
 from .candidates import Group, fit_nonlinear
-from .weak import Windows
+from ..sysid.weakform import Windows
+from .defaults import FOLDS
 
-__all__ = ["FOLDS", "ADD_MIN_REMAINING", "ADD_MIN_INITIAL", "DROP_MIN_INITIAL", "TIE", "make_folds", "Scorer",
+__all__ = ["CANDIDATE_COND_LIMIT", "ADD_MIN_REMAINING", "ADD_MIN_INITIAL", "DROP_MIN_INITIAL", "TIE", "make_folds", "Scorer",
            "Selection", "select_effects", "round_one_scores"]
 
-FOLDS = 5  # contiguous cross-validation blocks per trial
+#: condition number of the column-scaled design [nuisance, candidate] above which the candidate's columns
+#: are numerically rank-deficient given the nuisance: on logs it is not selected (not identifiable from
+#: the data), on a wrench table its estimate is the minimum-norm one. Scores are held-out predictions,
+#: which tolerate a far worse conditioning than reported parameter values (the fit's ESTIMATE_COND_LIMIT).
+CANDIDATE_COND_LIMIT = 1.0e6
 ADD_MIN_REMAINING = 0.05  # a selected effect removes at least this share of the remaining held-out energy
 ADD_MIN_INITIAL = 0.01  # ... and at least this share of the initial (nuisance-refit) energy
 DROP_MIN_INITIAL = 0.01  # unique share below which a selected effect is pruned
@@ -138,7 +143,7 @@ class Scorer:
 
     def fit(self, groups: Sequence[Group]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Full-data fit: (coefficients (P,), cluster-robust covariance (P, P), weighted residual (Nw, 6))."""
-        from ..sysid.fit import _robust_cov
+        from ..sysid.stats import robust_cov
 
         z, X = self._design(groups)
         P = X.shape[2]
@@ -149,7 +154,7 @@ class Scorer:
         lo, hi = self._bounds(groups)
         beta = _bounded(G, A.T @ z.reshape(-1), _pinv_factor(G), lo, hi)
         r = z.reshape(-1) - A @ beta
-        cov, _ = _robust_cov(A, r, np.repeat(self.blocks, 6))
+        cov, _ = robust_cov(A, r, np.repeat(self.blocks, 6))
         return beta, cov, r.reshape(z.shape)
 
     def condition(self, groups: Sequence[Group]) -> float:

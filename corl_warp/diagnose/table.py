@@ -28,15 +28,16 @@ import pandas as pd
 
 from ..errors import InputError
 from ..io.tables import VELOCITY_COLUMNS, WRENCH_COLUMNS
-from ..sysid.fit import _added_mass_regressors, _wrench_regressors
+from ..sysid.regressors import FIT_SPECS, Motion, effect_regressors, param_array, param_labels
 from ..sysid.replay import AXES, WRENCH_AXES
-from .candidates import NUISANCE, NEUTRAL, PARAM, Group, _labels
+from .candidates import NUISANCE, Group
+from .defaults import FOLDS, PERMUTATIONS
 from .null import MIN_FRACTION, NULL_SCALE
-from .select import FOLDS, Scorer, Selection, present_shares, round_one_scores, select_effects
+from .select import CANDIDATE_COND_LIMIT, Scorer, Selection, present_shares, round_one_scores, select_effects
 from ._threads import single_threaded
 from .where import binned_r2, dependence, per_group_rms
 
-__all__ = ["TABLE_CANDIDATES", "NOT_APPLICABLE", "PERMUTATIONS", "MIN_ROWS", "CLEAN_RELATIVE", "TableDiagnosis",
+__all__ = ["TABLE_CANDIDATES", "NOT_APPLICABLE", "MIN_ROWS", "CLEAN_RELATIVE", "TableDiagnosis",
            "diagnose_table", "table_groups", "model_table_wrench", "add_effect_table"]
 
 TABLE_CANDIDATES = ("quadratic_drag", "linear_drag", "added_mass", "coupled_drag")
@@ -47,7 +48,6 @@ NOT_APPLICABLE = {
     "thruster_lag": "thrusters are not part of a wrench table",
     "thruster_asymmetry": "thrusters are not part of a wrench table",
 }
-PERMUTATIONS = 20
 MIN_ROWS = 30  # fewer rows: too few to tell
 CLEAN_RELATIVE = 0.02  # residual RMS below this fraction of the table's RMS on every axis: the model is right
 
@@ -70,24 +70,19 @@ def model_table_wrench(model, nu: np.ndarray, device=None, batch: int = 8192) ->
 
 def table_groups(model, nu: np.ndarray, effects=TABLE_CANDIDATES) -> dict[str, Group]:
     """Groups (rows as 'windows', :class:`.candidates.Group`) of the table candidates at velocities ``nu``."""
-    n = len(nu)
-    R = np.broadcast_to(np.eye(3), (n, 3, 3))
+    motion = Motion(model.vehicle, nu, nu, np.broadcast_to(np.eye(3), (len(nu), 3, 3)))  # level, in still water
     out = {}
     for eff in dict.fromkeys([*NUISANCE, *effects]):
         present = model.has(eff)
-        par = PARAM[eff]
-        base = NEUTRAL[eff].copy()
-        if present:
-            e = model.effect(eff)
-            base = np.asarray(e.values["d_pos" if eff == "linear_drag" else par], dtype=np.float64)[0].reshape(-1)
-        if eff == "added_mass":
-            X = -_added_mass_regressors(nu, nu).transpose(0, 2, 1)
-            labels = _labels(eff, par, (6,))
-        else:
-            X = _wrench_regressors(eff, par, nu, R).transpose(0, 2, 1)
-            labels = _labels(eff, par, (6, 21) if eff == "coupled_drag" else (6,))
-        g = Group(eff, "present" if present else "missing", par, labels, base, np.ascontiguousarray(X))
-        if eff == "linear_drag" and present and not np.array_equal(e.values["d_pos"], e.values["d_neg"]):
+        par = FIT_SPECS[eff].params[0]
+        base = param_array(model, eff, par).reshape(-1)
+        X = effect_regressors(eff, par, motion).transpose(0, 2, 1)
+        if eff == "added_mass":  # steady: only the Munk load -C_A(nu) nu
+            X = -X
+        g = Group(eff, "present" if present else "missing", par, param_labels(eff, par), base,
+                  np.ascontiguousarray(X))
+        if eff == "linear_drag" and present and not np.array_equal(param_array(model, eff, "d_pos"),
+                                                                   param_array(model, eff, "d_neg")):
             g.notes.append("the model's linear drag differs by direction; refitted as symmetric deltas")
         out[eff] = g
     return out
@@ -223,7 +218,7 @@ def diagnose_table(model, table, *, folds: int = FOLDS, permutations: int = PERM
     cond = {k: scorer.condition([*nuisance, g]) for k, g in groups.items()}
     allowed = {k: bool(np.any(np.abs(g.X) > 0)) for k, g in groups.items()}
     for k, g in groups.items():
-        if not cond[k] < 1e6 and allowed[k]:
+        if not cond[k] < CANDIDATE_COND_LIMIT and allowed[k]:
             g.notes.append(f"partly collinear (condition number {cond[k]:.3g}): minimum-norm estimate")
     sel = select_effects(scorer, nuisance, groups, thr, allowed)
 

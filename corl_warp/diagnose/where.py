@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..sysid.replay import AXES, WRENCH_AXES
-from .weak import WeakForm
+from ..sysid.weakform import WeakForm
 
 __all__ = ["MANOEUVRES", "TURN_RATE", "CMD_CHANGE", "BINS", "manoeuvres", "binned_r2", "dependence",
            "per_group_rms"]

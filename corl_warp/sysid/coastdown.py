@@ -1,6 +1,6 @@
 """System identification of a linear diagonal drag model from coast-down trials.
 
-The paper's protocol (shared/spec/paper.md, "System ID, linear diagonal"): drive the
+The CORL-AUV paper's protocol (its "System ID, linear diagonal" model): drive the
 vehicle to a speed along one body axis, cut the thrusters, let it drift to rest. On the
 coasting segment of a trial the axis obeys, per direction (+/-),
 
@@ -384,7 +384,7 @@ def fit_coastdown(logs: Iterable[str | os.PathLike | pd.DataFrame], vehicle="ass
                   min_speed: float = 0.02, max_step: float = 0.02) -> CoastdownResult:
     """Fit the linear diagonal drag model to coast-down logs (see the module docstring).
 
-    ``logs``: paths of trajectory logs (shared/spec/data-formats.md) or DataFrames, any
+    ``logs``: paths of trajectory logs (docs/spec/data-formats.md) or DataFrames, any
     number of trials each; ``vehicle``: USD path (or a loaded
     :class:`~corl_warp.vehicle.Vehicle`) giving the mass [kg], the inertia diagonal
     [kg m^2] and the dead bands; ``added_mass`` (6,) [kg, kg m^2] added to the diagonal;
@@ -475,7 +475,7 @@ def _num(x: float) -> str:
 
 
 def model_toml(result: CoastdownResult, vehicle: str, *, net_buoyancy: bool = False) -> str:
-    """The model file text (shared/spec/effects.md): vehicle, buoyancy, linear_drag.
+    """The model file text (docs/spec/effects.md): vehicle, buoyancy, linear_drag.
 
     With ``net_buoyancy`` the fitted bias is kept as a ``net_buoyancy`` effect; by default
     it is only recorded in a comment (the paper removes it).

@@ -25,8 +25,8 @@ import numpy as np
 from ..errors import InputError
 from .replay import AXES, SG_ORDER, SG_WINDOW, WRENCH_AXES, ReplayResult, load_trials, replay
 
-__all__ = ["Comparison", "compare_models", "write_comparison", "model_names", "drag_curve", "crossover_speed",
-           "CROSS_TOL"]
+__all__ = ["Comparison", "compare_models", "write_comparison", "traces_figure", "model_names", "drag_curve",
+           "crossover_speed", "CROSS_TOL"]
 
 _VEL_UNITS = ("m/s",) * 3 + ("rad/s",) * 3
 _WRENCH_UNITS = ("N",) * 3 + ("N m",) * 3
@@ -123,7 +123,10 @@ def _segments(t: np.ndarray, meas: np.ndarray, pred: np.ndarray, window: np.ndar
     return np.array(xs), np.array(ys)
 
 
-def _traces_figure(comp: Comparison, max_trials: int = 2):
+def traces_figure(comp: Comparison, max_trials: int = 2):
+    """A matplotlib figure (6 rows, one column per trial) of the measured body velocities [m/s, rad/s]
+    and every model's multiple-shooting predictions, each window drawn from its measured start, for
+    the first ``max_trials`` trials."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -196,7 +199,7 @@ def write_comparison(comp: Comparison, out_dir: str | os.PathLike, max_trials: i
     from ..io.atomic import atomic_write_files
 
     text = json.dumps(comp.to_json(), indent=2) + "\n"
-    images = {"traces.png": _png_bytes(_traces_figure(comp, max_trials)),
+    images = {"traces.png": _png_bytes(traces_figure(comp, max_trials)),
               "errors.png": _png_bytes(_errors_figure(comp))}
     return atomic_write_files(out_dir, {**images, "compare.json": text})
 

@@ -3,41 +3,36 @@
 Free parameters are named ``EFFECT`` (its default parameter) or ``EFFECT.PARAM``; an effect
 the model lacks is added with its default values first. Two estimators:
 
-Linear, weak form (``linear_drag`` d | d_pos, d_neg; ``quadratic_drag`` c;
-``coupled_drag`` C; ``net_buoyancy`` delta_B; ``added_mass`` m_a): the model's equations of
-motion (shared/spec/effects.md) are linear in these coefficients. Over short windows
-[t_a, t_b] of each trial (``window`` seconds, hop ``window / 2``) they are multiplied by a
-test function phi(t) = (1 - s^2)^2, s = (2 t - t_a - t_b) / (t_b - t_a), which vanishes with
-its derivative at both ends, and integrated; integrating by parts moves the time derivative
-onto phi (shared/notes/diagnosis.md, method step 1):
+Linear, weak form (the effects whose equations of motion are linear in their coefficients,
+:data:`~corl_warp.sysid.regressors.LINEAR_EFFECTS`: ``linear_drag`` d | d_pos, d_neg;
+``quadratic_drag`` c; ``coupled_drag`` C; ``net_buoyancy`` delta_B; ``added_mass`` m_a;
+``cob_offset`` delta_r; ``thruster_asymmetry`` k_rev): the equations of motion
+(docs/spec/effects.md) are multiplied by a test function over short windows of each trial
+(``window`` seconds, hop ``window / 2``) and integrated by parts, so that no acceleration is
+differenced (:mod:`corl_warp.sysid.weakform`). With the free coefficients at zero the
+integral residual y0 of the model remains; each coefficient contributes a column
+(:mod:`corl_warp.sysid.regressors`), and y0 = A theta at the true coefficients. The wrench of
+the non-free effects (and the weight) is evaluated at the measured states through the
+Simulator. The stacked equations of all windows and axes are solved by weighted least squares,
+each axis weighted by the inverse of its residual standard deviation (two passes).
 
-    -int phi' M nu dt + int phi (C_RB(nu) nu + C_A(nu_r) nu_r) dt = int phi tau dt
-
-so no acceleration is differenced, and the added mass (in M and C_A) enters through
--int phi' nu dt. Thrust is integrated with zero-order hold over each row interval
-(Gauss-Legendre on the interval; the lag in closed form), state-dependent terms and velocities
-as linear interpolants of the rows, integrated exactly against phi and phi' (so sparse or
-irregular rows do not under-resolve the test function). The wrench of the non-free effects (and the weight) is
-evaluated at the measured states through the Simulator. The stacked equations of all
-windows and axes are solved by weighted least squares, each axis weighted by the inverse
-of its residual standard deviation (two passes).
-
-Nonlinear, multiple shooting (``current`` v_c; ``cob_offset`` delta_r; ``thruster_lag``
-tau_lag; ``thruster_asymmetry`` k_rev): windows of ``horizon`` seconds start from the
-measured states (:mod:`corl_warp.sysid.replay`) and the predicted-minus-measured body
-velocities, each axis divided by its noise level (estimated from the second differences of
-the measured velocities), are minimised with ``scipy.optimize.least_squares``. The Jacobian
-is by forward differences, all perturbed parameter sets running as parallel worlds of one
-Simulator with the base set. When linear parameters are free too, the weak form gives
-their starting values and the nonlinear fit refines all parameters jointly.
+Nonlinear, multiple shooting (``current`` v_c; ``thruster_lag`` tau_lag): windows of
+``horizon`` seconds start from the measured states (:mod:`corl_warp.sysid.replay`) and the
+predicted-minus-measured body velocities, each axis divided by its noise level
+(:func:`~corl_warp.sysid.stats.noise_levels`), are minimised with
+``scipy.optimize.least_squares``. The Jacobian is by forward differences, all perturbed
+parameter sets running as parallel worlds of one Simulator with the base set. When linear
+parameters are free too, the weak form gives their starting values and the nonlinear fit
+refines all parameters jointly.
 
 Uncertainty: standard errors from a cluster-robust (sandwich) covariance, clusters being
 blocks of consecutive windows (weak form) or windows (multiple shooting), so correlated
 errors within a cluster (overlapping windows, the noisy start state of a window) are
 accounted for; 95% intervals are +/- 1.96 standard errors.
 
-Collinearity (diagnosis.md failure mode 4): the condition number of the column-scaled
-design (Jacobian) is reported. Above ``cond_limit`` the parameters that load on the
+Collinearity (e.g. added mass and drag from coast-down data alone, where only drag / mass is
+observable): the condition number of the column-scaled design (Jacobian) is reported. Above
+``cond_limit`` (:data:`~corl_warp.sysid.defaults.ESTIMATE_COND_LIMIT`) the parameters that load on the
 near-null singular directions are flagged *not identifiable*: they keep their input
 values, are not reported as estimates, and the others are refitted without them.
 """
@@ -45,7 +40,6 @@ values, are not reported as estimates, and the others are refitted without them.
 from __future__ import annotations
 
 import json
-import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -54,56 +48,37 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from ..errors import InputError
-from .replay import (AXES, Trial, WindowRunner, clone_model, default_grid, lag_thrust_states,
-                     load_trials, make_windows, model_wrench_at, rotation_matrices, thrust_curve)
+from .defaults import ESTIMATE_COND_LIMIT, HORIZON, MAX_NFEV, WINDOW
+from .regressors import FIT_SPECS, param_array, param_label, value_key
+from .replay import AXES, Trial, WindowRunner, clone_model, default_grid, load_trials, make_windows, mass_matrix
+from .stats import noise_levels, robust_cov
+from .weakform import WeakForm
 
 __all__ = [
-    "LINEAR_EFFECTS",
-    "NONLINEAR_EFFECTS",
-    "COND_LIMIT",
+    "FORCING_MIN",
     "FittedParam",
     "FitResult",
     "parse_free",
-    "noise_levels",
     "weak_form_system",
     "fit_model",
     "save_fit",
 ]
 
-LINEAR_EFFECTS = {"linear_drag": ("d", "d_pos", "d_neg"), "quadratic_drag": ("c",), "coupled_drag": ("C",),
-                  "net_buoyancy": ("delta_B",), "added_mass": ("m_a",)}
-NONLINEAR_EFFECTS = {"current": ("v_c",), "cob_offset": ("delta_r",), "thruster_lag": ("tau_lag",),
-                     "thruster_asymmetry": ("k_rev",)}
-# parameter scales: finite-difference steps, starting values off a bound, x_scale
-TYPICAL = {"linear_drag": 1.0, "quadratic_drag": 1.0, "coupled_drag": 1.0, "net_buoyancy": 1.0, "added_mass": 0.1,
-           "current": 0.05, "cob_offset": 0.005, "thruster_lag": 0.05, "thruster_asymmetry": 0.5}
-COND_LIMIT = 1.0e3  # condition number of the column-scaled design above which parameters are flagged
 FORCING_MIN = 0.05  # known forcing / inertia term below which an axis' added mass is not identifiable
 NULL_LOADING = 0.2  # a parameter loading above this on a near-null direction is not identifiable
 FD_STEP = 2e-3  # forward-difference step, relative to max(|x|, typical)
 Z95 = 1.959963984540054
 LAG_START = 0.1  # [s] starting value of thruster_lag.tau_lag when the model's is (near) 0
 CLUSTER_WINDOWS = 8  # weak-form windows per cluster (block) for the robust covariance
-_GL = np.polynomial.legendre.leggauss(5)
 
 
 # --------------------------------------------------------------------------- free parameters
-
-def _label(effect: str, param: str, idx: tuple, shape: tuple) -> str:
-    if not shape:
-        return f"{effect}.{param}"
-    if shape == (6,):
-        return f"{effect}.{param}[{AXES[idx[0]]}]"
-    if shape == (3,):
-        return f"{effect}.{param}[{'xyz'[idx[0]]}]"
-    return f"{effect}.{param}[{','.join(map(str, idx))}]"
-
 
 def parse_free(specs: Iterable[str]) -> list[tuple[str, str]]:
     """``["linear_drag", "current.v_c"]`` -> ``[("linear_drag", "d"), ("current", "v_c")]``.
 
     Raises :class:`InputError` for an effect or parameter that cannot be fitted."""
-    known = {**LINEAR_EFFECTS, **NONLINEAR_EFFECTS}
+    known = {name: spec.params for name, spec in FIT_SPECS.items()}
     out: list[tuple[str, str]] = []
     for spec in specs:
         for item in str(spec).replace(",", " ").split():
@@ -203,13 +178,6 @@ class FitResult:
 
 # --------------------------------------------------------------------------- helpers
 
-def noise_levels(trials: Sequence[Trial], floor: float = 1e-6) -> np.ndarray:
-    """(6,) per-axis velocity noise [m/s, rad/s]: robust std of second differences / sqrt(6)."""
-    d2 = np.concatenate([np.diff(tr.nu, n=2, axis=0) for tr in trials if len(tr.t) > 2])
-    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
-    return np.maximum(1.4826 * mad / math.sqrt(6.0), floor)
-
-
 def _prepare(model, free: list[tuple[str, str]]):
     """A copy of ``model`` with every free effect present, and the scalar parameter list."""
     model = clone_model(model)
@@ -220,9 +188,10 @@ def _prepare(model, free: list[tuple[str, str]]):
     for eff, par in free:
         e = model.effect(eff)
         p = type(e).param(par)
-        values = np.asarray(e.values[par if par != "d" else "d_pos"], dtype=np.float64)[0]
+        values = param_array(model, eff, par)
         for idx in np.ndindex(*p.shape) if p.shape else [()]:
-            entries.append((eff, par, idx, _label(eff, par, idx, p.shape), p.unit, float(values[idx]), p.lo, p.hi))
+            entries.append((eff, par, idx, param_label(eff, par, idx, p.shape), p.unit, float(values[idx]), p.lo,
+                            p.hi))
     return model, entries
 
 
@@ -234,7 +203,7 @@ def _set_values(model, entries, x: np.ndarray, mask=None) -> None:
             grouped.setdefault((eff, par), []).append((idx, x[k]))
     for (eff, par), items in grouped.items():
         e = model.effect(eff)
-        cur = np.array(np.asarray(e.values[par if par != "d" else "d_pos"], dtype=np.float64)[0])
+        cur = np.array(np.asarray(e.values[value_key(eff, par)], dtype=np.float64)[0])
         for idx, v in items:
             cur[idx] = v
         e.set(par, cur)
@@ -245,8 +214,7 @@ def _param_arrays(model, entries, X: np.ndarray) -> list[dict]:
     base = {}
     for eff, par, *_r in entries:
         if (eff, par) not in base:
-            e = model.effect(eff)
-            base[(eff, par)] = np.array(np.asarray(e.values[par if par != "d" else "d_pos"], dtype=np.float64)[0])
+            base[(eff, par)] = np.array(param_array(model, eff, par))
     out = []
     for row in X:
         d = {k: v.copy() for k, v in base.items()}
@@ -254,21 +222,6 @@ def _param_arrays(model, entries, X: np.ndarray) -> list[dict]:
             d[(eff, par)][idx] = row[k]
         out.append(d)
     return out
-
-
-def _robust_cov(X: np.ndarray, r: np.ndarray, clusters: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(cluster-robust covariance, classical s^2 (X^T X)^-1) for the linearised problem X dx = r."""
-    XtX_inv = np.linalg.pinv(X.T @ X)
-    dof = max(len(r) - X.shape[1], 1)
-    classical = XtX_inv * float(r @ r) / dof
-    ids, inv = np.unique(clusters, return_inverse=True)
-    G = len(ids)
-    scores = np.zeros((G, X.shape[1]))
-    np.add.at(scores, inv, X * r[:, None])
-    S = scores.T @ scores
-    corr = G / max(G - 1, 1) * (len(r) - 1) / dof
-    robust = XtX_inv @ S @ XtX_inv * corr
-    return robust, classical
 
 
 def _collinear(X: np.ndarray, limit: float) -> tuple[float, list[list[int]]]:
@@ -293,216 +246,36 @@ def _collinear(X: np.ndarray, limit: float) -> tuple[float, list[list[int]]]:
 
 # --------------------------------------------------------------------------- weak form
 
-def _phi(t: np.ndarray, ta: float, tb: float) -> tuple[np.ndarray, np.ndarray]:
-    """Test function (1 - s^2)^2 and its time derivative on [ta, tb]."""
-    s = (2 * t - ta - tb) / (tb - ta)
-    inside = np.abs(s) <= 1
-    phi = np.where(inside, (1 - s * s) ** 2, 0.0)
-    dphi = np.where(inside, -4 * s * (1 - s * s) * 2 / (tb - ta), 0.0)
-    return phi, dphi
-
-
-def _product_weights(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Quadrature weights (n,) of int phi f dt and int phi' f dt over the window t[0]..t[-1] for f
-    sampled at ``t`` and interpolated linearly between samples: exact products of the test function
-    with the hat functions (Gauss-Legendre, 5 nodes per interval), so sparse or irregular rows do not
-    under-resolve phi."""
-    x, wg = _GL
-    h = np.diff(t)
-    s = 0.5 * (x[None] + 1)  # (1, 5) position in each interval
-    tn = t[:-1, None] + h[:, None] * s
-    phi, dphi = _phi(tn, t[0], t[-1])
-    out = []
-    for f in (phi, dphi):
-        g = f * wg * 0.5 * h[:, None]
-        w = np.zeros(len(t))
-        w[:-1] += (g * (1 - s)).sum(1)
-        w[1:] += (g * s).sum(1)
-        out.append(w)
-    return out[0], out[1]
-
-
-def _weak_windows(tr: Trial, window: float) -> list[tuple[int, int]]:
-    out = []
-    n = len(tr.t)
-    starts = np.arange(tr.t[0], tr.t[-1] - window * 0.999, 0.5 * window)
-    for ta in starts:
-        a = int(np.searchsorted(tr.t, ta - 1e-9))
-        b = int(np.searchsorted(tr.t, tr.t[a] + window + 1e-9, side="right")) - 1
-        if b - a >= 4 and b < n:
-            out.append((a, b))
-    return out
-
-
-def _wrench_regressors(effect: str, param: str, nu_r: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """(n, P, 6) body wrench per unit of each scalar coefficient of a linear wrench effect."""
-    n = len(nu_r)
-    if effect == "linear_drag":
-        out = np.zeros((n, 6, 6))
-        sel = {"d": np.ones_like(nu_r), "d_pos": nu_r > 0, "d_neg": nu_r <= 0}[param]
-        out[:, np.arange(6), np.arange(6)] = -nu_r * sel
-        return out
-    if effect == "quadratic_drag":
-        out = np.zeros((n, 6, 6))
-        out[:, np.arange(6), np.arange(6)] = -np.abs(nu_r) * nu_r
-        return out
-    if effect == "coupled_drag":
-        from ..kernels.drag import COUPLED_PAIRS
-
-        phi = np.stack([nu_r[:, i] * nu_r[:, j] for i, j in COUPLED_PAIRS], axis=1)  # (n, 21)
-        out = np.zeros((n, 6, 21, 6))
-        for k in range(6):
-            out[:, k, :, k] = -phi
-        return out.reshape(n, 126, 6)
-    if effect == "net_buoyancy":
-        out = np.zeros((n, 1, 6))
-        out[:, 0, :3] = R[:, 2, :]
-        return out
-    raise InputError(f"effect '{effect}' has no linear wrench form")
-
-
-def _added_mass_regressors(nu: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
-    """(n, 6, 6) C_A(e_m) nu_r for a unit added mass on each axis m."""
-    n = len(nu)
-    vr, w = nu_r[:, :3], nu[:, 3:]
-    out = np.zeros((n, 6, 6))
-    for m in range(3):
-        a = np.zeros((n, 3))
-        a[:, m] = vr[:, m]
-        out[:, m, :3] = np.cross(w, a)
-        out[:, m, 3:] = np.cross(vr, a)
-        b = np.zeros((n, 3))
-        b[:, m] = w[:, m]
-        out[:, m + 3, 3:] = np.cross(w, b)
-    return out
-
-
-def _relative(model, states: np.ndarray, R: np.ndarray) -> np.ndarray:
-    nu_r = states[:, 7:13].copy()
-    e = model.effect("current")
-    if e is not None:
-        v_c = np.asarray(e.values["v_c"], dtype=np.float64)[0]
-        nu_r[:, :3] -= np.einsum("nji,j->ni", R, v_c)
-    return nu_r
-
-
-def weak_form_system(model, trials: Sequence[Trial], entries, window: float = 1.0, device=None, batch: int = 512):
+def weak_form_system(model, trials: Sequence[Trial], entries, window: float = WINDOW, device=None):
     """The stacked weak-form equations A x = b (one row per window and axis) for the linear
-    entries: (A (6 Nw, P), b (6 Nw,), cluster ids (6 Nw,), Nw, forcing (6,)), ``forcing`` the
-    per-axis ratio of the known forcing (thrust, known wrench, Coriolis) to the inertia term
-    ``-int phi' M nu`` in ``b``: near 0, the data are unforced on that axis and its mass scale
-    (the added mass) is confounded with the drag (only drag / mass is observable)."""
-    from ..simulator import Simulator
+    entries: (A (6 Nw, P), b (6 Nw,), cluster ids (6 Nw,), Nw, forcing (6,)).
 
-    vehicle = model.vehicle
-    free_effects = sorted({e[0] for e in entries})
-    known = clone_model(model)
-    for name in free_effects:
-        if name != "added_mass":
-            known = known.without(name)
-    states = np.concatenate([tr.states for tr in trials])
-    sim = Simulator(known, num_worlds=max(1, min(len(states), batch)), device=device, check_every=0)
-    tau_state = model_wrench_at(sim, states, None)  # known effects + weight, body frame
-    R_all = rotation_matrices(states[:, 3:7])
-    nu_r_all = _relative(model, states, R_all)
-
-    col = {}
+    ``b`` is the weak-form residual (:meth:`~corl_warp.sysid.weakform.WeakForm.residual`) of
+    ``model`` with the free coefficients at zero and ``A`` their columns
+    (:meth:`~corl_warp.sysid.weakform.WeakForm.linear_columns`), so that A x = b at the true
+    coefficients x. ``forcing`` is the per-axis ratio of the known forcing (thrust, the known
+    wrench and weight, Coriolis) to the inertia term ``int phi' M nu``: near 0, the data are
+    unforced on that axis and its mass scale (the added mass) is confounded with the drag (only
+    drag / mass is observable)."""
+    wf = WeakForm(trials, window)
+    zero = clone_model(model)
+    for eff, par in dict.fromkeys((e[0], e[1]) for e in entries):
+        e = zero.effect(eff)
+        e.set(par, np.zeros(type(e).param(par).shape))
+    y0 = wf.residual(zero, device=device)  # (Nw, 6)
+    motion = wf.motion(zero)
+    X = np.zeros((wf.num_windows, 6, len(entries)))
+    columns: dict[tuple[str, str], np.ndarray] = {}
     for k, (eff, par, idx, *_r) in enumerate(entries):
-        col[(eff, par, idx)] = k
-    P = len(entries)
-    # regressors of every parameter of each involved linear wrench effect; fixed ones are known
-    reg_free = np.zeros((len(states), P, 6))
-    for name in free_effects:
-        if name == "added_mass":
-            continue
-        e = model.effect(name)
-        if name == "linear_drag":
-            params = ("d",) if ("linear_drag", "d", (0,)) in col else ("d_pos", "d_neg")
-        else:
-            params = LINEAR_EFFECTS[name]
-        for par in params:
-            reg = _wrench_regressors(name, par, nu_r_all, R_all)  # (n, Q, 6)
-            vals = np.asarray(e.values[par if par != "d" else "d_pos"], dtype=np.float64)[0].reshape(-1)
-            shape = type(e).param(par).shape
-            for q, idx in enumerate(np.ndindex(*shape) if shape else [()]):
-                k = col.get((name, par, idx))
-                if k is None:
-                    tau_state += vals[q] * reg[:, q]
-                else:
-                    reg_free[:, k] += reg[:, q]
-    am_free = any(e[0] == "added_mass" for e in entries)
-    m_a_known = np.zeros(6)
-    if model.has("added_mass") and not am_free:
-        m_a_known = np.asarray(model.effect("added_mass").values["m_a"], dtype=np.float64)[0]
-    am_reg = _added_mass_regressors(states[:, 7:13], nu_r_all)  # (n, 6, 6)
-    nu = states[:, 7:13]
-    crb = np.concatenate([vehicle.mass * np.cross(nu[:, 3:], nu[:, :3]),
-                          np.cross(nu[:, 3:], nu[:, 3:] @ vehicle.inertia.T)], axis=1)
-    ca_known = np.einsum("m,nmj->nj", m_a_known, am_reg)
-    M_known = np.zeros((6, 6))
-    M_known[:3, :3] = vehicle.mass * np.eye(3)
-    M_known[3:, 3:] = vehicle.inertia
-    M_known += np.diag(m_a_known)
-    A_dir = vehicle.allocation_matrix()
-    tau_lag = _value(model, "thruster_lag", "tau_lag", 0.0)
-    k_rev = _value(model, "thruster_asymmetry", "k_rev", 1.0)
-
-    A_rows, b_rows, clusters, force_rows, inertia_rows = [], [], [], [], []
-    offset, n_win, cluster_id = 0, 0, 0
-    for tr in trials:
-        n = len(tr.t)
-        sl = slice(offset, offset + n)
-        offset += n
-        target = thrust_curve(vehicle, tr.cmd, k_rev)
-        T0 = lag_thrust_states(tr.t, tr.cmd, vehicle, tau_lag, k_rev) if tau_lag > 0 else None
-        for w, (a, b) in enumerate(_weak_windows(tr, window)):
-            t = tr.t[a:b + 1]
-            pw, dpw = _product_weights(t)
-            g = slice(sl.start + a, sl.start + b + 1)
-            # thrust, zero-order hold per interval, Gauss-Legendre nodes
-            h = np.diff(t)
-            x, wg = _GL
-            tn = t[:-1, None] + 0.5 * h[:, None] * (x[None] + 1)  # (m, 5)
-            pn, _ = _phi(tn, t[0], t[-1])
-            if T0 is None:
-                thr = np.einsum("m,mj->j", (pn * wg).sum(1) * 0.5 * h, target[a:b])
-            else:
-                tg = target[a:b][:, None, :]
-                dec = np.exp(-(tn - t[:-1, None]) / tau_lag)[..., None]
-                Tt = tg + (T0[a:b][:, None, :] - tg) * dec  # (m, 5, T)
-                thr = np.einsum("mk,mkj->j", pn * wg * 0.5 * h[:, None], Tt)
-            int_thrust = A_dir @ thr
-            int_state = pw @ tau_state[g]
-            int_c = pw @ (crb[g] + ca_known[g])
-            int_dphi_nu = dpw @ nu[g]
-            rhs = int_thrust + int_state + M_known @ int_dphi_nu - int_c
-            force_rows.append(int_thrust + int_state - int_c)  # the known forcing, inertia excluded
-            inertia_rows.append(M_known @ int_dphi_nu)
-            A = np.zeros((6, P))
-            A -= np.einsum("n,npj->jp", pw, reg_free[g])
-            if am_free:
-                for k, (eff, par, idx, *_r) in enumerate(entries):
-                    if eff == "added_mass":
-                        m = idx[0]
-                        A[m, k] += -dpw @ nu[g][:, m]
-                        A[:, k] += pw @ am_reg[g][:, m, :]
-            A_rows.append(A)
-            b_rows.append(rhs)
-            clusters.append(np.full(6, cluster_id + w // CLUSTER_WINDOWS))
-            n_win += 1
-        cluster_id += 10 ** 6
-    if not A_rows:
-        raise InputError(f"no weak-form windows: every trial is shorter than window = {window} s")
-    F, I = np.array(force_rows), np.array(inertia_rows)
-    forcing = np.linalg.norm(F, axis=0) / np.maximum(np.linalg.norm(I, axis=0), 1e-300)
-    return np.concatenate(A_rows), np.concatenate(b_rows), np.concatenate(clusters), n_win, forcing
-
-
-def _value(model, effect, param, default):
-    e = model.effect(effect)
-    if e is None or param not in e.values:
-        return default
-    return float(np.asarray(e.values[param]).reshape(-1)[0])
+        if (eff, par) not in columns:
+            columns[(eff, par)] = wf.linear_columns(zero, eff, par, motion)
+        shape = type(zero.effect(eff)).param(par).shape
+        X[:, :, k] = columns[(eff, par)][:, :, np.ravel_multi_index(idx, shape) if shape else 0]
+    inertia = wf.integrate_d(wf.states[:, 7:13] @ mass_matrix(model.vehicle, param_array(zero, "added_mass")).T)
+    known = -(y0 + inertia)  # thrust + known wrench - Coriolis terms
+    forcing = np.linalg.norm(known, axis=0) / np.maximum(np.linalg.norm(inertia, axis=0), 1e-300)
+    clusters = np.repeat(wf.win.trial * 10 ** 6 + wf.win.k // CLUSTER_WINDOWS, 6)
+    return X.reshape(-1, len(entries)), y0.reshape(-1), clusters, wf.num_windows, forcing
 
 
 def _solve_weak(A, b, clusters, cond_limit, keep):
@@ -523,7 +296,7 @@ def _solve_weak(A, b, clusters, cond_limit, keep):
         sig = np.array([max(np.sqrt(np.mean(r[axis == i] ** 2)), 1e-12) for i in range(6)])
     wt = 1.0 / sig[axis]
     Aw, rw = A[:, cols] * wt[:, None], (b - A[:, cols] @ sol) * wt
-    robust, _ = _robust_cov(Aw, rw, clusters)
+    robust, _ = robust_cov(Aw, rw, clusters)
     x[cols] = sol
     cov = np.zeros((A.shape[1], A.shape[1]))
     cov[np.ix_(cols, cols)] = robust
@@ -539,7 +312,7 @@ def _fit_nonlinear(model, trials, entries, x0, keep, horizon, dt, substeps, sigm
     P = len(idx)
     lo = np.array([entries[k][6] for k in idx], dtype=np.float64)
     hi = np.array([entries[k][7] for k in idx], dtype=np.float64)
-    typ = np.array([max(abs(x0[k]), TYPICAL[entries[k][0]]) for k in idx])
+    typ = np.array([max(abs(x0[k]), FIT_SPECS[entries[k][0]].scale) for k in idx])
     start = x0[idx].copy()
     for j, k in enumerate(idx):  # a lag near 0 has no gradient (shorter than a substep): start at LAG_START
         if entries[k][0] == "thruster_lag" and start[j] < LAG_START:
@@ -582,9 +355,9 @@ def _fit_nonlinear(model, trials, entries, x0, keep, horizon, dt, substeps, sigm
 
 # --------------------------------------------------------------------------- driver
 
-def fit_model(model, logs: Iterable, free: Sequence[str] | Sequence[tuple[str, str]], *, window: float = 1.0,
-              horizon: float | None = 2.0, dt: float | None = None, substeps: int | None = None,
-              cond_limit: float = COND_LIMIT, device=None, max_gap: float = 1.0, max_nfev: int = 60,
+def fit_model(model, logs: Iterable, free: Sequence[str] | Sequence[tuple[str, str]], *, window: float = WINDOW,
+              horizon: float | None = HORIZON, dt: float | None = None, substeps: int | None = None,
+              cond_limit: float = ESTIMATE_COND_LIMIT, device=None, max_gap: float = 1.0, max_nfev: int = MAX_NFEV,
               trials: Sequence[Trial] | None = None) -> FitResult:
     """Fit the ``free`` parameters of ``model`` (HydroModel or model file) to ``logs``.
 
@@ -606,7 +379,7 @@ def fit_model(model, logs: Iterable, free: Sequence[str] | Sequence[tuple[str, s
     work, entries = _prepare(model, pairs)
     names = [e[3] for e in entries]
     x0 = np.array([e[5] for e in entries])
-    linear = np.array([e[0] in LINEAR_EFFECTS for e in entries])
+    linear = np.array([FIT_SPECS[e[0]].linear for e in entries])
     keep = np.ones(len(entries), dtype=bool)
     warnings: list[str] = []
     collinear: list[list[str]] = []
@@ -684,7 +457,7 @@ def fit_model(model, logs: Iterable, free: Sequence[str] | Sequence[tuple[str, s
                 break
         if active.any():
             x = xn
-            robust, _ = _robust_cov(J, r, clusters)
+            robust, _ = robust_cov(J, r, clusters)
             cov = np.full((len(entries), len(entries)), np.nan)
             act = np.flatnonzero(active)
             cov[np.ix_(act, act)] = robust

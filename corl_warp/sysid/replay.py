@@ -23,7 +23,7 @@ With a ``thruster_lag`` the thrust state at a window's start is the lag filter r
 
 Residual wrench
 ---------------
-Against the model's full equations of motion (shared/spec/effects.md), body frame, at the COM:
+Against the model's full equations of motion (docs/spec/effects.md), body frame, at the COM:
 
     tau_res = (M_RB + M_A) nu_dot + C_RB(nu) nu + C_A(nu_r) nu_r - tau_model(x, nu, cmd)
 
@@ -231,16 +231,11 @@ def thrust_curve(vehicle, cmd: np.ndarray, k_rev: float = 1.0) -> np.ndarray:
 
 def lag_thrust_states(t: np.ndarray, cmd: np.ndarray, vehicle, tau_lag: float, k_rev: float = 1.0) -> np.ndarray:
     """(n, T) thrust state [N] at each row time of a trial: T' = (T_cmd - T) / tau_lag with the
-    row commands held (zero-order hold), integrated exactly from T = 0 at the first row."""
-    target = thrust_curve(vehicle, cmd, k_rev)
-    out = np.zeros_like(target)
-    if tau_lag <= 0:
-        out[1:] = target[:-1]
-        return out
-    decay = np.exp(-np.diff(t) / tau_lag)
-    for k in range(1, len(t)):
-        out[k] = target[k - 1] + (out[k - 1] - target[k - 1]) * decay[k - 1]
-    return out
+    row commands held (zero-order hold), integrated exactly from T = 0 at the first row
+    (:func:`corl_warp.sysid.lag.lag_states` of the thrust curve)."""
+    from .lag import lag_states
+
+    return lag_states(t, thrust_curve(vehicle, cmd, k_rev), tau_lag)
 
 
 def mass_matrix(vehicle, m_a=None) -> np.ndarray:
@@ -254,7 +249,7 @@ def mass_matrix(vehicle, m_a=None) -> np.ndarray:
 
 
 def coriolis_terms(vehicle, nu: np.ndarray, R: np.ndarray, m_a=None, v_c=None) -> np.ndarray:
-    """(n, 6) C_RB(nu) nu + C_A(nu_r) nu_r [N, N m], body frame (shared/spec/effects.md)."""
+    """(n, 6) C_RB(nu) nu + C_A(nu_r) nu_r [N, N m], body frame (docs/spec/effects.md)."""
     v, w = nu[:, :3], nu[:, 3:]
     out = np.concatenate([vehicle.mass * np.cross(w, v), np.cross(w, w @ vehicle.inertia.T)], axis=1)
     if m_a is not None and np.any(np.asarray(m_a) != 0):
@@ -309,10 +304,11 @@ def _body(R: np.ndarray, wrench_world: np.ndarray) -> np.ndarray:
 
 
 def model_wrench_at(sim, states: np.ndarray, commands: np.ndarray | None = None,
-                    thrust_state: np.ndarray | None = None, weight: bool = True) -> np.ndarray:
+                    thrust_state: np.ndarray | None = None, weight: bool = True,
+                    roles=("hydrostatic", "hydrodynamic")) -> np.ndarray:
     """(n, 6) body-frame model wrench [N, N m] at measured states (n, 13), through ``sim``.
 
-    Hydrostatic + hydrodynamic effects (``sim.wrench``), the thrust for ``commands`` (n, T)
+    The effects of ``roles`` (``sim.wrench``), the thrust for ``commands`` (n, T)
     when given (from the lag state ``thrust_state`` (n, T) when given; the Simulator applies
     the thrust after one lag substep, and so does this), and the weight ``R^T (0, 0, -m g)``.
     Rows are evaluated in chunks of ``sim.num_worlds``.
@@ -336,18 +332,11 @@ def model_wrench_at(sim, states: np.ndarray, commands: np.ndarray | None = None,
                 th = np.zeros((W, T), dtype=np.float32)
                 th[: b - a] = thrust_state[a:b]
                 sim.thrust.assign(th)
-        w = sim.wrench(roles=("hydrostatic", "hydrodynamic"), thrusters=commands is not None)
+        w = sim.wrench(roles=roles, thrusters=commands is not None)
         out[a:b] = _body(R[a:b], w[: b - a].astype(np.float64))
     if weight:
         out[:, :3] += -sim.vehicle.mass * sim.gravity * R[:, 2, :]  # R^T e_z is the 3rd row of R
     return out
-
-
-def _param_value(model, effect: str, param: str, default):
-    e = model.effect(effect)
-    if e is None or param not in e.values:
-        return default
-    return float(np.asarray(e.values[param]).reshape(-1)[0])
 
 
 class WindowRunner:
@@ -406,11 +395,13 @@ class WindowRunner:
         Worlds of set b get its values; padding worlds get set 0's."""
         if len(sets) != self.n_sets:
             raise InputError(f"expected {self.n_sets} parameter sets, got {len(sets)}")
+        from .regressors import value_key
+
         keys = sorted({k for s in sets for k in s})
         Nw = self.num_windows
         for eff, par in keys:
             e = self.sim_effect(eff)
-            base = np.asarray(e.values[par if par != "d" else "d_pos"])[0]
+            base = np.asarray(e.values[value_key(eff, par)])[0]
             vals = [np.asarray(s.get((eff, par), base), dtype=np.float64) for s in sets]
             arr = np.repeat(np.stack(vals), Nw, axis=0)
             if self.num_worlds > len(arr):
@@ -427,9 +418,11 @@ class WindowRunner:
 
     def _thrust0(self) -> np.ndarray | None:
         """(W, T) thrust state at every world's window start, or None without a lag."""
+        from .regressors import param_array
+
         sets = getattr(self, "_sets", [{}] * self.n_sets)
         lags = [float(np.reshape(s.get(("thruster_lag", "tau_lag"),
-                                        _param_value(self.model, "thruster_lag", "tau_lag", 0.0)), -1)[0])
+                                        param_array(self.model, "thruster_lag", "tau_lag")), -1)[0])
                 for s in sets]
         if max(lags) <= 0:
             return None
@@ -437,7 +430,7 @@ class WindowRunner:
         out = np.zeros((self.num_worlds, self.model.vehicle.num_thrusters))
         for b, s in enumerate(sets):
             k_rev = float(np.reshape(s.get(("thruster_asymmetry", "k_rev"),
-                                           _param_value(self.model, "thruster_asymmetry", "k_rev", 1.0)), -1)[0])
+                                           param_array(self.model, "thruster_asymmetry", "k_rev")), -1)[0])
             key = (lags[b], k_rev)
             if key not in cache:
                 cache[key] = {}
@@ -535,6 +528,7 @@ def replay(model, logs: Iterable, horizon: float | None = None, *, dt: float | N
     trial and row of a window whose prediction went non-finite or out of range.
     """
     from ..model import HydroModel, load_model
+    from .regressors import param_array
 
     if not isinstance(model, HydroModel):
         model = load_model(model)
@@ -563,10 +557,10 @@ def replay(model, logs: Iterable, horizon: float | None = None, *, dt: float | N
     states = np.concatenate([tr.states for tr in trials])
     cmd = np.concatenate([tr.cmd for tr in trials])
     t_all = np.concatenate([tr.t for tr in trials])
-    m_a = _values(model, "added_mass", "m_a", np.zeros(6))
-    v_c = _values(model, "current", "v_c", np.zeros(3))
-    tau_lag = _param_value(model, "thruster_lag", "tau_lag", 0.0)
-    k_rev = _param_value(model, "thruster_asymmetry", "k_rev", 1.0)
+    m_a = param_array(model, "added_mass", "m_a")
+    v_c = param_array(model, "current", "v_c")
+    tau_lag = float(param_array(model, "thruster_lag", "tau_lag"))
+    k_rev = float(param_array(model, "thruster_asymmetry", "k_rev"))
     thrust = None
     if tau_lag > 0:
         thrust = np.concatenate([lag_thrust_states(tr.t, tr.cmd, model.vehicle, tau_lag, k_rev) for tr in trials])
@@ -599,10 +593,3 @@ def replay(model, logs: Iterable, horizon: float | None = None, *, dt: float | N
         df[f"{a}_res"] = tau_res[:, j]
     return ReplayResult(df, horizon, dt, substeps, sg_window, sg_order, model=name,
                         sources=list(dict.fromkeys(tr.source for tr in trials)))
-
-
-def _values(model, effect: str, param: str, default: np.ndarray) -> np.ndarray:
-    e = model.effect(effect)
-    if e is None or param not in e.values:
-        return default
-    return np.asarray(e.values[param], dtype=np.float64)[0]

@@ -3,13 +3,13 @@
 Two generators, each running all trials of one call as parallel worlds of one
 :class:`~corl_warp.simulator.Simulator`:
 
-- :func:`coastdown_trials`: the paper's coast-down protocol (shared/spec/paper.md). Along
+- :func:`coastdown_trials`: the CORL-AUV paper's coast-down protocol. Along
   one body axis and direction, drive from rest with a constant body wrench until near the
   steady speed, cut every thruster, drift to near rest. The wrench is the model's own
   steady load at the target speed (hydrodynamic + hydrostatic + weight, evaluated level,
   through the Simulator), so the drive reaches that speed whatever the drag effects are;
   thrusts come from the allocation pseudo-inverse of ``Vehicle.allocation_matrix()`` and
-  commands from the inverse of the nominal thrust curve (spec/vehicle.md).
+  commands from the inverse of the nominal thrust curve (docs/spec/vehicle.md).
 - :func:`excitation_trials`: random step sequences or multisines of the body wrench on
   all thrusters (allocated the same way), with coasting segments, for fits that need a
   known force (added mass, thruster effects) and for diagnosis.
