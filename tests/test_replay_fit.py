@@ -120,6 +120,20 @@ def test_thruster_and_cob_effects_recovered_jointly():
     print("thruster/cob recovery:", {p.name: round(p.value, 5) for p in fit.params})
 
 
+def test_cob_offset_and_reverse_factor_by_the_weak_form_alone():
+    """Both are linear in their coefficients: without a nonlinear effect free, the weak form fits them."""
+    k_rev, dr = 0.8, [0.004, -0.002, 0.0]
+    base = ["buoyancy", *LINEAR]
+    truth = model_from_effects([*base, ("thruster_asymmetry", {"k_rev": k_rev}), ("cob_offset", {"delta_r": dr})])
+    df = excitation_trials(truth, 2, 30.0, kind="mixed", seed=4, substeps=SUBSTEPS)["excitation"]
+    fit = fit_model(model_from_effects(base), [df], ["thruster_asymmetry", "cob_offset"])
+    assert fit.method == "weak-form linear least squares"
+    assert fit.params[0].name == "thruster_asymmetry.k_rev" and within(fit.params[0].value, fit.params[0].se, k_rev)
+    for p in fit.params[1:]:  # COB offset: within 5 % of its size
+        assert p.identifiable and within(p.value, p.se, dr[p.index[0]], scale=float(np.linalg.norm(dr))), p
+    print("weak-form thruster/cob recovery:", {p.name: round(p.value, 5) for p in fit.params})
+
+
 def test_parse_free_and_unknown_effects():
     assert parse_free(["linear_drag,current.v_c", "linear_drag.d"]) == [("linear_drag", "d"), ("current", "v_c")]
     with pytest.raises(InputError, match="effect 'buoyancy' cannot be fitted"):
