@@ -36,7 +36,8 @@ from ._threads import single_threaded
 from .weak import attitude_noise, perturb_states
 from .where import MANOEUVRES, dependence, manoeuvres, per_group_rms
 
-__all__ = ["MIN_WINDOWS", "LogDiagnosis", "diagnose_logs", "noise_weights"]
+__all__ = ["MIN_WINDOWS", "Diagnosis", "LogDiagnosis", "diagnose_logs", "noise_weights", "ranking_rows",
+           "summary_head"]
 
 MIN_WINDOWS = 20  # fewer weak-form windows than this (about 10 s of data): too short to tell
 INCONCLUSIVE = 0.5  # a null threshold above this: the data cannot tell for that candidate
@@ -57,17 +58,35 @@ def noise_weights(wf: WeakForm, model, sigma_nu: np.ndarray, sigma_att: float, s
 
 
 @dataclass
-class LogDiagnosis:
-    """The outcome of :func:`diagnose_logs` (``to_json`` is report.json's body)."""
+class Diagnosis:
+    """What a diagnosis finds, on logs or a table: the ``verdict`` (``missing``, ``parameters``, ``clean``,
+    ``unexplained``, ``too_short``) and its ``message``, the ``ranking`` of the candidates (report.json's
+    rows), the ``baseline`` errors, ``where`` the model fails, and the ``settings``."""
 
     model: object
-    trials: list[Trial]
     verdict: str
     message: str
     ranking: list[dict]
     baseline: dict
     where: dict
     settings: dict
+
+    @property
+    def significant(self) -> list[str]:
+        return [r["effect"] for r in self.ranking if r["significant"]]
+
+    @property
+    def best(self) -> str | None:
+        """The first significant effect of the ranking (the one ``--add best`` adds), or None."""
+        s = self.significant
+        return s[0] if s else None
+
+
+@dataclass
+class LogDiagnosis(Diagnosis):
+    """The outcome of :func:`diagnose_logs` (``to_json`` is report.json's body)."""
+
+    trials: list[Trial] = field(default_factory=list)
     wf: WeakForm | None = None
     y: np.ndarray | None = None
     sigma: np.ndarray | None = None
@@ -78,15 +97,6 @@ class LogDiagnosis:
     nuisance: list = field(default_factory=list)
     replay: object = None
     heldout: dict = field(default_factory=dict)  # (Nw, 6) held-out window-mean residuals [N, N m]
-
-    @property
-    def significant(self) -> list[str]:
-        return [r["effect"] for r in self.ranking if r["significant"]]
-
-    @property
-    def best(self) -> str | None:
-        s = self.significant
-        return s[0] if s else None
 
     def to_json(self) -> dict:
         m = self.model
@@ -150,8 +160,8 @@ def diagnose_logs(model, logs: Sequence | None = None, *, window: float = WINDOW
     if n_windows < MIN_WINDOWS:
         msg = (f"too short to tell: {duration:.1f} s of data in {len(trials)} trial(s) give {n_windows} windows of "
                f"{window:g} s; the diagnosis needs at least {MIN_WINDOWS} (about {MIN_WINDOWS * window / 2:.0f} s)")
-        return LogDiagnosis(model, trials, "too_short", msg, [], {"windows": n_windows, "duration": duration}, {},
-                            settings, wf=wf)
+        return LogDiagnosis(model, "too_short", msg, [], {"windows": n_windows, "duration": duration}, {},
+                            settings, trials=trials, wf=wf)
 
     sigma_nu, sigma_att = noise_levels(trials), attitude_noise(trials)
     y = wf.residual(model, device=device)
@@ -180,9 +190,9 @@ def diagnose_logs(model, logs: Sequence | None = None, *, window: float = WINDOW
             if name not in sel.selected and not (cond[name] < CANDIDATE_COND_LIMIT):
                 allowed[name] = False
     classes = manoeuvres(wf, model.vehicle)
-    ranking = _ranking(scorer, nuisance, groups, sel, null, allowed, cond)
-    diag = LogDiagnosis(model, trials, "", "", ranking, {}, {}, settings, wf=wf, y=y, sigma=sigma, classes=classes,
-                        selection=sel, null=null, groups=groups, nuisance=nuisance)
+    ranking = ranking_rows(scorer, nuisance, groups, sel, null, allowed, cond)
+    diag = LogDiagnosis(model, "", "", ranking, {}, {}, settings, trials=trials, wf=wf, y=y, sigma=sigma,
+                        classes=classes, selection=sel, null=null, groups=groups, nuisance=nuisance)
     _baseline_and_where(diag, scorer, sigma_nu, sigma_att, horizon, device, velocity_errors)
     _within_noise(diag)
     diag.verdict, diag.message = _verdict(diag)
@@ -235,7 +245,10 @@ def _fit_group(scorer: Scorer, context: list[Group], g: Group):
     return coef[k:k + g.size], cov[k:k + g.size, k:k + g.size]
 
 
-def _ranking(scorer, nuisance, groups, sel: Selection, null: NullCalibration, allowed, cond) -> list[dict]:
+def ranking_rows(scorer, nuisance, groups, sel: Selection, null: NullCalibration, allowed, cond) -> list[dict]:
+    """The ranking (report.json's rows): every candidate group with its held-out explained fraction given
+    the selection, estimates and notes, then the nuisance effects with their unique shares; selected
+    effects first, in selection order. ``null`` has ``thresholds`` and ``present_thresholds``."""
     selected = [groups[s] for s in sel.selected]
     rows = []
     for name, g in groups.items():
@@ -372,19 +385,31 @@ def _verdict(diag: LogDiagnosis) -> tuple[str, str]:
                            f"(clock offset, sensor misalignment)")
 
 
+def summary_head(diag, data: str, short: bool, where: str, axis_line) -> list[str]:
+    """The first lines of a diagnosis' summary: the model and the ``data``; unless ``short`` (then the
+    verdict follows), where it fails: the ``where`` heading and ``axis_line(j, axis, baseline, per_axis)``
+    for every wrench axis."""
+    m = diag.model
+    lines = [f"diagnose: model {m.path.name if m.path else 'model'} ({', '.join(m.effect_names)}) on {data}"]
+    if short:
+        return lines + [f"verdict: {diag.message}"]
+    lines.append(f"where it fails: {where}")
+    return lines + [axis_line(j, a, diag.baseline, diag.where["per_axis"][a]) for j, a in enumerate(WRENCH_AXES)]
+
+
 def _summary(d: LogDiagnosis) -> str:
-    lines = [f"diagnose: model {d.model.path.name if d.model.path else 'model'} "
-             f"({', '.join(d.model.effect_names)}) on {len(d.trials)} trial(s), {d.settings['duration']:.1f} s, "
-             f"{d.settings.get('windows', 0)} windows of {d.settings['window']:g} s"]
-    if d.verdict == "too_short" and not d.ranking:
-        return "\n".join(lines + [f"verdict: {d.message}"])
+    def axis_line(j, a, b, w):
+        return (f"  {a}  {b['residual_rms'][a]:9.4g} | {b['residual_rms_refit_heldout'][a]:9.4g} | "
+                f"{b['noise_rms'][a]:8.3g} {_UNITS[j]:<4} ({w['to_noise']:.1f}x noise; depends most on "
+                f"{w['depends_most_on']}, binned R2 {w['binned_r2']:.2f}; worst when {w['worst_manoeuvre']})")
+
+    short = d.verdict == "too_short" and not d.ranking
+    lines = summary_head(d, f"{len(d.trials)} trial(s), {d.settings['duration']:.1f} s, "
+                            f"{d.settings.get('windows', 0)} windows of {d.settings['window']:g} s", short,
+                         "window-mean residual RMS (nominal | own parameters refitted, held out | noise)", axis_line)
+    if short:
+        return "\n".join(lines)
     b = d.baseline
-    lines.append("where it fails: window-mean residual RMS (nominal | own parameters refitted, held out | noise)")
-    for j, a in enumerate(WRENCH_AXES):
-        w = d.where["per_axis"][a]
-        lines.append(f"  {a}  {b['residual_rms'][a]:9.4g} | {b['residual_rms_refit_heldout'][a]:9.4g} | "
-                     f"{b['noise_rms'][a]:8.3g} {_UNITS[j]:<4} ({w['to_noise']:.1f}x noise; depends most on "
-                     f"{w['depends_most_on']}, binned R2 {w['binned_r2']:.2f}; worst when {w['worst_manoeuvre']})")
     if b.get("velocity_rmse"):
         lines.append(f"velocity RMSE (horizon {b['horizon']:g} s): " + "  ".join(
             f"{a} {b['velocity_rmse'][a]:.4g}" for a in AXES) + "  [m/s, rad/s]")

@@ -27,12 +27,12 @@ from typing import Sequence
 
 import numpy as np
 
-from .candidates import Group, fit_nonlinear
 from ..sysid.weakform import Windows
+from .candidates import Group, fit_nonlinear
 from .defaults import FOLDS
 
-__all__ = ["CANDIDATE_COND_LIMIT", "ADD_MIN_REMAINING", "ADD_MIN_INITIAL", "DROP_MIN_INITIAL", "TIE", "make_folds", "Scorer",
-           "Selection", "select_effects", "round_one_scores"]
+__all__ = ["CANDIDATE_COND_LIMIT", "ADD_MIN_REMAINING", "ADD_MIN_INITIAL", "DROP_MIN_INITIAL", "TIE", "make_folds",
+           "Scorer", "Selection", "select_effects", "round_one_scores"]
 
 #: condition number of the column-scaled design [nuisance, candidate] above which the candidate's columns
 #: are numerically rank-deficient given the nuisance: on logs it is not selected (not identifiable from

@@ -32,6 +32,7 @@ from ..sysid.regressors import FIT_SPECS, Motion, effect_regressors, param_array
 from ..sysid.replay import AXES, WRENCH_AXES
 from .candidates import NUISANCE, Group
 from .defaults import FOLDS, PERMUTATIONS
+from .logs import Diagnosis, ranking_rows, summary_head
 from .null import MIN_FRACTION, NULL_SCALE
 from .select import CANDIDATE_COND_LIMIT, Scorer, Selection, present_shares, round_one_scores, select_effects
 from ._threads import single_threaded
@@ -100,17 +101,10 @@ def _folds(n: int, folds: int, seed: int, case: np.ndarray | None):
 
 
 @dataclass
-class TableDiagnosis:
+class TableDiagnosis(Diagnosis):
     """The outcome of :func:`diagnose_table`."""
 
-    model: object
-    source: str
-    verdict: str
-    message: str
-    ranking: list[dict]
-    baseline: dict
-    where: dict
-    settings: dict
+    source: str = ""
     nu: np.ndarray | None = None
     table: np.ndarray | None = None
     residual: np.ndarray | None = None
@@ -122,13 +116,6 @@ class TableDiagnosis:
     scorer: Scorer | None = None
     null: dict = field(default_factory=dict)
 
-    @property
-    def best(self) -> str | None:
-        for r in self.ranking:
-            if r["significant"]:
-                return r["effect"]
-        return None
-
     def to_json(self) -> dict:
         m = self.model
         return {"kind": "table", "model": str(m.path) if m.path else "", "model_effects": m.effect_names,
@@ -139,18 +126,16 @@ class TableDiagnosis:
                                                                    "history": self.selection.history}}
 
     def summary(self) -> str:
-        lines = [f"diagnose: model {self.model.path.name if self.model.path else 'model'} "
-                 f"({', '.join(self.model.effect_names)}) on table {self.source} ({self.settings['rows']} rows)"]
+        def axis_line(j, a, b, w):
+            return (f"  {a}  {b['rmse'][a]:9.4g} | {b['rmse_refit_heldout'][a]:9.4g} | {b['table_rms'][a]:9.4g}"
+                    f"  ({100 * b['rmse'][a] / max(b['table_rms'][a], 1e-300):.1f}% of the table; depends most "
+                    f"on {w['depends_most_on']} (binned R2 {w['binned_r2']:.2f}); heat map over "
+                    f"({', '.join(w['heatmap'])}))")
+
+        lines = summary_head(self, f"table {self.source} ({self.settings['rows']} rows)", not self.ranking,
+                             "wrench RMSE (nominal | own parameters refitted, held out | table RMS)", axis_line)
         if not self.ranking:
-            return "\n".join(lines + [f"verdict: {self.message}"])
-        b = self.baseline
-        lines.append("where it fails: wrench RMSE (nominal | own parameters refitted, held out | table RMS)")
-        for j, a in enumerate(WRENCH_AXES):
-            w = self.where["per_axis"][a]
-            lines.append(f"  {a}  {b['rmse'][a]:9.4g} | {b['rmse_refit_heldout'][a]:9.4g} | {b['table_rms'][a]:9.4g}"
-                         f"  ({100 * b['rmse'][a] / max(b['table_rms'][a], 1e-300):.1f}% of the table; depends most "
-                         f"on {w['depends_most_on']} (binned R2 {w['binned_r2']:.2f}); heat map over "
-                         f"({', '.join(w['heatmap'])}))")
+            return "\n".join(lines)
         lines.append(f"candidates (held-out explained fraction; permutation null, {self.settings['permutations']} "
                      f"shuffles):")
         for k, r in enumerate(self.ranking, 1):
@@ -168,8 +153,6 @@ def diagnose_table(model, table, *, folds: int = FOLDS, permutations: int = PERM
     """Diagnose ``model`` (HydroModel or model file) on a wrench table (path or DataFrame)."""
     from ..io.tables import read_wrench_table, validate_wrench_table
     from ..model import HydroModel, load_model
-    from .logs import _ranking
-
     if not isinstance(model, HydroModel):
         model = load_model(model)
     for e in effects:
@@ -188,8 +171,8 @@ def diagnose_table(model, table, *, folds: int = FOLDS, permutations: int = PERM
     settings = {"rows": n, "folds": folds, "permutations": permutations, "seed": seed, "candidates": list(effects),
                 "min_rows": MIN_ROWS}
     if n < MIN_ROWS:
-        return TableDiagnosis(model, source, "too_short", f"too few rows to tell: {n} (need at least {MIN_ROWS})",
-                              [], {"rows": n}, {}, settings)
+        return TableDiagnosis(model, "too_short", f"too few rows to tell: {n} (need at least {MIN_ROWS})",
+                              [], {"rows": n}, {}, settings, source=source)
     pred = model_table_wrench(model, nu, device)
     res = ref - pred
     scale = np.sqrt(np.mean(ref ** 2, axis=0))
@@ -222,12 +205,12 @@ def diagnose_table(model, table, *, folds: int = FOLDS, permutations: int = PERM
             g.notes.append(f"partly collinear (condition number {cond[k]:.3g}): minimum-norm estimate")
     sel = select_effects(scorer, nuisance, groups, thr, allowed)
 
-    ranking = _ranking(scorer, nuisance, groups, sel, SimpleNamespace(thresholds=thr, present_thresholds=pthr),
+    ranking = ranking_rows(scorer, nuisance, groups, sel, SimpleNamespace(thresholds=thr, present_thresholds=pthr),
                        allowed, cond)
     for r in ranking:
         r["notes"] = [x for x in r["notes"] if not x.startswith("inconclusive")]
-    d = TableDiagnosis(model, source, "", "", ranking, {}, {}, settings, nu=nu, table=ref, residual=res, scale=scale,
-                       selection=sel, groups=groups, nuisance=nuisance, scorer=scorer,
+    d = TableDiagnosis(model, "", "", ranking, {}, {}, settings, source=source, nu=nu, table=ref, residual=res,
+                       scale=scale, selection=sel, groups=groups, nuisance=nuisance, scorer=scorer,
                        null={"permutations": permutations, "thresholds": thr, "present_thresholds": pthr,
                              "null_explained_fraction": null_scores, "null_present_share": null_present})
     _table_baseline(d, df)

@@ -245,7 +245,8 @@ class WeakForm:
     def state_wrench(self, model, states: np.ndarray | None = None, device=None,
                      roles=("hydrostatic", "hydrodynamic"), weight: bool = True) -> np.ndarray:
         """(n, 6) body wrench [N, N m] of the model's effects of ``roles`` (and the weight, with ``weight``)
-        at ``states`` (default: the measured ones), through the Simulator (:func:`~corl_warp.sysid.replay.model_wrench_at`)."""
+        at ``states`` (default: the measured ones), through the Simulator
+        (:func:`~corl_warp.sysid.replay.model_wrench_at`)."""
         sim = self.simulator(model, device)
         states = self.states if states is None else states
         return model_wrench_at(sim, states, None, weight=weight, roles=roles)
