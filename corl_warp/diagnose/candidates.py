@@ -28,7 +28,7 @@ from typing import Callable
 import numpy as np
 
 from ..sysid.fit import FORCING_MIN
-from ..sysid.regressors import FIT_SPECS, param_array, param_labels
+from ..sysid.regressors import FIT_SPECS, param_array, param_labels, value_key
 from ..sysid.replay import AXES, coriolis_terms, mass_matrix
 from ..sysid.weakform import WeakForm
 
@@ -71,7 +71,7 @@ class Group:
     @property
     def param_key(self) -> str:
         """The parameter whose range and shape the coefficients have (``d_pos`` for linear drag)."""
-        return "d_pos" if self.param in ("d", "d_pos+d_neg") else self.param
+        return value_key(self.effect, "d" if self.param == "d_pos+d_neg" else self.param)
 
     def delta_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """(lo, hi) (P,) of the coefficients: the parameter's allowed range (e.g. drag and added mass >= 0,

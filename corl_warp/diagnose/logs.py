@@ -223,7 +223,7 @@ def _estimates(g: Group, coef: np.ndarray, cov: np.ndarray) -> tuple[dict, list[
     from ..effects import EFFECTS
 
     vals = g.values(coef)
-    p = EFFECTS[g.effect].param("d_pos" if g.param in ("d", "d_pos+d_neg") else g.param)
+    p = EFFECTS[g.effect].param(g.param_key)
     vals = np.clip(vals, p.lo, p.hi)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0)) if cov.size else np.full(len(vals), np.nan)
     if g.param == "d_pos+d_neg":

@@ -70,7 +70,7 @@ def apply_nuisance(model, nuisance: Sequence[Group], coef: np.ndarray):
             e.set("d_pos", np.maximum(vals[:6], lo))
             e.set("d_neg", np.maximum(vals[6:], lo))
             continue
-        name = "d_pos" if g.param == "d" else g.param
+        name = g.param_key
         p = e.param(name)
         vals = np.clip(vals, p.lo, p.hi).reshape(p.shape)
         if g.param == "d":

@@ -306,7 +306,7 @@ def add_effect_table(d: TableDiagnosis, effect: str, refit: bool = True):
     if not model.has(effect):
         model = model.with_effect(effect)
     e = model.effect(effect)
-    name = "d_pos" if effect == "linear_drag" else g.param
+    name = g.param_key
     p = e.param(name)
     vals = np.clip(vals, p.lo, p.hi).reshape(p.shape)
     if effect == "linear_drag":

@@ -49,7 +49,7 @@ import numpy as np
 
 from ..errors import InputError
 from .defaults import ESTIMATE_COND_LIMIT, HORIZON, MAX_NFEV, WINDOW
-from .regressors import FIT_SPECS, param_array, param_label, value_key
+from .regressors import FIT_SPECS, param_array, param_label
 from .replay import AXES, Trial, WindowRunner, clone_model, default_grid, load_trials, make_windows, mass_matrix
 from .stats import noise_levels, robust_cov
 from .weakform import WeakForm
@@ -148,8 +148,7 @@ class FitResult:
 
     def values(self, effect: str, param: str) -> np.ndarray:
         """Fitted values of one parameter in its shape."""
-        e = self.model.effect(effect)
-        return np.asarray(e.values[param if param != "d" else "d_pos"])[0]
+        return param_array(self.model, effect, param)
 
     def table(self) -> str:
         head = f"{'parameter':<28} {'initial':>11} {'estimate':>11} {'se':>10} {'95% CI':>25}  unit"
@@ -202,11 +201,10 @@ def _set_values(model, entries, x: np.ndarray, mask=None) -> None:
         if mask is None or mask[k]:
             grouped.setdefault((eff, par), []).append((idx, x[k]))
     for (eff, par), items in grouped.items():
-        e = model.effect(eff)
-        cur = np.array(np.asarray(e.values[value_key(eff, par)], dtype=np.float64)[0])
+        cur = np.array(param_array(model, eff, par))
         for idx, v in items:
             cur[idx] = v
-        e.set(par, cur)
+        model.effect(eff).set(par, cur)
 
 
 def _param_arrays(model, entries, X: np.ndarray) -> list[dict]:
