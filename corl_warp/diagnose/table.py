@@ -28,15 +28,17 @@ import pandas as pd
 
 from ..errors import InputError
 from ..io.tables import VELOCITY_COLUMNS, WRENCH_COLUMNS
-from ..sysid.fit import _added_mass_regressors, _wrench_regressors
+from ..sysid.regressors import FIT_SPECS, Motion, effect_regressors, param_array, param_labels
 from ..sysid.replay import AXES, WRENCH_AXES
-from .candidates import NUISANCE, NEUTRAL, PARAM, Group, _labels
+from .candidates import NUISANCE, Group
+from .defaults import FOLDS, PERMUTATIONS
+from .logs import Diagnosis, ranking_rows, summary_head
 from .null import MIN_FRACTION, NULL_SCALE
-from .select import FOLDS, Scorer, Selection, present_shares, round_one_scores, select_effects
+from .select import CANDIDATE_COND_LIMIT, Scorer, Selection, present_shares, round_one_scores, select_effects
 from ._threads import single_threaded
 from .where import binned_r2, dependence, per_group_rms
 
-__all__ = ["TABLE_CANDIDATES", "NOT_APPLICABLE", "PERMUTATIONS", "MIN_ROWS", "CLEAN_RELATIVE", "TableDiagnosis",
+__all__ = ["TABLE_CANDIDATES", "NOT_APPLICABLE", "MIN_ROWS", "CLEAN_RELATIVE", "TableDiagnosis",
            "diagnose_table", "table_groups", "model_table_wrench", "add_effect_table"]
 
 TABLE_CANDIDATES = ("quadratic_drag", "linear_drag", "added_mass", "coupled_drag")
@@ -47,7 +49,6 @@ NOT_APPLICABLE = {
     "thruster_lag": "thrusters are not part of a wrench table",
     "thruster_asymmetry": "thrusters are not part of a wrench table",
 }
-PERMUTATIONS = 20
 MIN_ROWS = 30  # fewer rows: too few to tell
 CLEAN_RELATIVE = 0.02  # residual RMS below this fraction of the table's RMS on every axis: the model is right
 
@@ -70,24 +71,19 @@ def model_table_wrench(model, nu: np.ndarray, device=None, batch: int = 8192) ->
 
 def table_groups(model, nu: np.ndarray, effects=TABLE_CANDIDATES) -> dict[str, Group]:
     """Groups (rows as 'windows', :class:`.candidates.Group`) of the table candidates at velocities ``nu``."""
-    n = len(nu)
-    R = np.broadcast_to(np.eye(3), (n, 3, 3))
+    motion = Motion(model.vehicle, nu, nu, np.broadcast_to(np.eye(3), (len(nu), 3, 3)))  # level, in still water
     out = {}
     for eff in dict.fromkeys([*NUISANCE, *effects]):
         present = model.has(eff)
-        par = PARAM[eff]
-        base = NEUTRAL[eff].copy()
-        if present:
-            e = model.effect(eff)
-            base = np.asarray(e.values["d_pos" if eff == "linear_drag" else par], dtype=np.float64)[0].reshape(-1)
-        if eff == "added_mass":
-            X = -_added_mass_regressors(nu, nu).transpose(0, 2, 1)
-            labels = _labels(eff, par, (6,))
-        else:
-            X = _wrench_regressors(eff, par, nu, R).transpose(0, 2, 1)
-            labels = _labels(eff, par, (6, 21) if eff == "coupled_drag" else (6,))
-        g = Group(eff, "present" if present else "missing", par, labels, base, np.ascontiguousarray(X))
-        if eff == "linear_drag" and present and not np.array_equal(e.values["d_pos"], e.values["d_neg"]):
+        par = FIT_SPECS[eff].params[0]
+        base = param_array(model, eff, par).reshape(-1)
+        X = effect_regressors(eff, par, motion).transpose(0, 2, 1)
+        if eff == "added_mass":  # steady: only the Munk load -C_A(nu) nu
+            X = -X
+        g = Group(eff, "present" if present else "missing", par, param_labels(eff, par), base,
+                  np.ascontiguousarray(X))
+        if eff == "linear_drag" and present and not np.array_equal(param_array(model, eff, "d_pos"),
+                                                                   param_array(model, eff, "d_neg")):
             g.notes.append("the model's linear drag differs by direction; refitted as symmetric deltas")
         out[eff] = g
     return out
@@ -105,17 +101,10 @@ def _folds(n: int, folds: int, seed: int, case: np.ndarray | None):
 
 
 @dataclass
-class TableDiagnosis:
+class TableDiagnosis(Diagnosis):
     """The outcome of :func:`diagnose_table`."""
 
-    model: object
-    source: str
-    verdict: str
-    message: str
-    ranking: list[dict]
-    baseline: dict
-    where: dict
-    settings: dict
+    source: str = ""
     nu: np.ndarray | None = None
     table: np.ndarray | None = None
     residual: np.ndarray | None = None
@@ -127,13 +116,6 @@ class TableDiagnosis:
     scorer: Scorer | None = None
     null: dict = field(default_factory=dict)
 
-    @property
-    def best(self) -> str | None:
-        for r in self.ranking:
-            if r["significant"]:
-                return r["effect"]
-        return None
-
     def to_json(self) -> dict:
         m = self.model
         return {"kind": "table", "model": str(m.path) if m.path else "", "model_effects": m.effect_names,
@@ -144,18 +126,16 @@ class TableDiagnosis:
                                                                    "history": self.selection.history}}
 
     def summary(self) -> str:
-        lines = [f"diagnose: model {self.model.path.name if self.model.path else 'model'} "
-                 f"({', '.join(self.model.effect_names)}) on table {self.source} ({self.settings['rows']} rows)"]
+        def axis_line(j, a, b, w):
+            return (f"  {a}  {b['rmse'][a]:9.4g} | {b['rmse_refit_heldout'][a]:9.4g} | {b['table_rms'][a]:9.4g}"
+                    f"  ({100 * b['rmse'][a] / max(b['table_rms'][a], 1e-300):.1f}% of the table; depends most "
+                    f"on {w['depends_most_on']} (binned R2 {w['binned_r2']:.2f}); heat map over "
+                    f"({', '.join(w['heatmap'])}))")
+
+        lines = summary_head(self, f"table {self.source} ({self.settings['rows']} rows)", not self.ranking,
+                             "wrench RMSE (nominal | own parameters refitted, held out | table RMS)", axis_line)
         if not self.ranking:
-            return "\n".join(lines + [f"verdict: {self.message}"])
-        b = self.baseline
-        lines.append("where it fails: wrench RMSE (nominal | own parameters refitted, held out | table RMS)")
-        for j, a in enumerate(WRENCH_AXES):
-            w = self.where["per_axis"][a]
-            lines.append(f"  {a}  {b['rmse'][a]:9.4g} | {b['rmse_refit_heldout'][a]:9.4g} | {b['table_rms'][a]:9.4g}"
-                         f"  ({100 * b['rmse'][a] / max(b['table_rms'][a], 1e-300):.1f}% of the table; depends most "
-                         f"on {w['depends_most_on']} (binned R2 {w['binned_r2']:.2f}); heat map over "
-                         f"({', '.join(w['heatmap'])}))")
+            return "\n".join(lines)
         lines.append(f"candidates (held-out explained fraction; permutation null, {self.settings['permutations']} "
                      f"shuffles):")
         for k, r in enumerate(self.ranking, 1):
@@ -173,8 +153,6 @@ def diagnose_table(model, table, *, folds: int = FOLDS, permutations: int = PERM
     """Diagnose ``model`` (HydroModel or model file) on a wrench table (path or DataFrame)."""
     from ..io.tables import read_wrench_table, validate_wrench_table
     from ..model import HydroModel, load_model
-    from .logs import _ranking
-
     if not isinstance(model, HydroModel):
         model = load_model(model)
     for e in effects:
@@ -193,8 +171,8 @@ def diagnose_table(model, table, *, folds: int = FOLDS, permutations: int = PERM
     settings = {"rows": n, "folds": folds, "permutations": permutations, "seed": seed, "candidates": list(effects),
                 "min_rows": MIN_ROWS}
     if n < MIN_ROWS:
-        return TableDiagnosis(model, source, "too_short", f"too few rows to tell: {n} (need at least {MIN_ROWS})",
-                              [], {"rows": n}, {}, settings)
+        return TableDiagnosis(model, "too_short", f"too few rows to tell: {n} (need at least {MIN_ROWS})",
+                              [], {"rows": n}, {}, settings, source=source)
     pred = model_table_wrench(model, nu, device)
     res = ref - pred
     scale = np.sqrt(np.mean(ref ** 2, axis=0))
@@ -223,16 +201,16 @@ def diagnose_table(model, table, *, folds: int = FOLDS, permutations: int = PERM
     cond = {k: scorer.condition([*nuisance, g]) for k, g in groups.items()}
     allowed = {k: bool(np.any(np.abs(g.X) > 0)) for k, g in groups.items()}
     for k, g in groups.items():
-        if not cond[k] < 1e6 and allowed[k]:
+        if not cond[k] < CANDIDATE_COND_LIMIT and allowed[k]:
             g.notes.append(f"partly collinear (condition number {cond[k]:.3g}): minimum-norm estimate")
     sel = select_effects(scorer, nuisance, groups, thr, allowed)
 
-    ranking = _ranking(scorer, nuisance, groups, sel, SimpleNamespace(thresholds=thr, present_thresholds=pthr),
+    ranking = ranking_rows(scorer, nuisance, groups, sel, SimpleNamespace(thresholds=thr, present_thresholds=pthr),
                        allowed, cond)
     for r in ranking:
         r["notes"] = [x for x in r["notes"] if not x.startswith("inconclusive")]
-    d = TableDiagnosis(model, source, "", "", ranking, {}, {}, settings, nu=nu, table=ref, residual=res, scale=scale,
-                       selection=sel, groups=groups, nuisance=nuisance, scorer=scorer,
+    d = TableDiagnosis(model, "", "", ranking, {}, {}, settings, source=source, nu=nu, table=ref, residual=res,
+                       scale=scale, selection=sel, groups=groups, nuisance=nuisance, scorer=scorer,
                        null={"permutations": permutations, "thresholds": thr, "present_thresholds": pthr,
                              "null_explained_fraction": null_scores, "null_present_share": null_present})
     _table_baseline(d, df)
@@ -328,7 +306,7 @@ def add_effect_table(d: TableDiagnosis, effect: str, refit: bool = True):
     if not model.has(effect):
         model = model.with_effect(effect)
     e = model.effect(effect)
-    name = "d_pos" if effect == "linear_drag" else g.param
+    name = g.param_key
     p = e.param(name)
     vals = np.clip(vals, p.lo, p.hi).reshape(p.shape)
     if effect == "linear_drag":
