@@ -6,12 +6,13 @@ import numpy as np, torch, warp as wp
 wp.config.log_level = wp.LOG_WARNING
 torch.set_num_threads(1)
 from corl_warp import Simulator, model_from_effects
+from corl_warp.assets import COUPLED_TABLE, REFERENCE_SDM
 from corl_warp.io.tables import read_wrench_table
-t = read_wrench_table("assets/data/coupled.parquet")
+t = read_wrench_table(COUPLED_TABLE)
 nu = t[list("uvwpqr")].to_numpy(); ref = t[["Fx","Fy","Fz","Mx","My","Mz"]].to_numpy()
 out = {}
 for mode, g in (("torch", 64), ("baked", 32), ("baked", 64), ("baked", 128)):
-    m = model_from_effects([("sdm", {"weights": "assets/data/reference_sdm.pt", "mode": mode, "grid": g})])
+    m = model_from_effects([("sdm", {"weights": str(REFERENCE_SDM), "mode": mode, "grid": g})])
     out[(mode, g)] = Simulator(m, num_worlds=len(nu), device="cpu", check_every=0).hydro_wrench(nu)
 mlp = out[("torch", 64)]
 for k, w in out.items():

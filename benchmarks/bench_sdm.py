@@ -16,7 +16,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import environment, save, setup_threads, timed  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+from corl_warp.assets import REFERENCE_SDM  # noqa: E402
 # dense peak [FLOP/s] of the SXM parts (NVIDIA datasheets); H200 has the H100's compute
 PEAK = {"H100": {"fp32": 67e12, "tf32": 495e12, "bf16": 989e12}, "H200": {"fp32": 67e12, "tf32": 495e12, "bf16": 989e12}}
 
@@ -32,7 +32,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--worlds", type=int, nargs="+", default=[1024, 4096])
-    ap.add_argument("--weights", default=str(ROOT / "assets/data/reference_sdm.pt"))
+    ap.add_argument("--weights", default=str(REFERENCE_SDM))
     ap.add_argument("--repeat", type=int, default=10)
     ap.add_argument("--tiles", nargs="*", default=[], metavar="TB,TK,TN,BLOCK[,HOLD]",
                     help="extra CUDA tile configurations of the fused kernel to time (worlds per block, K chunk, "

@@ -14,7 +14,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import environment, save, setup_threads, timed  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+from corl_warp.assets import REFERENCE_SDM  # noqa: E402
 DRAG_NAMES = ("box", "linear", "sdm_mlp", "sdm_baked")
 
 
@@ -32,7 +32,7 @@ def main() -> None:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--worlds", type=int, nargs="+", default=[256, 1024, 4096])
     ap.add_argument("--drag", nargs="+", default=list(DRAG_NAMES), choices=DRAG_NAMES)
-    ap.add_argument("--weights", default=str(ROOT / "assets/data/reference_sdm.pt"), help="SDM weights file")
+    ap.add_argument("--weights", default=str(REFERENCE_SDM), help="SDM weights file")
     ap.add_argument("--steps", type=int, default=20, help="control steps per timed call")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--substeps", type=int, default=2)

@@ -25,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import environment, save, setup_threads  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+from corl_warp.assets import SDM_MODEL  # noqa: E402
 
 
 def main_job_settings() -> dict:
@@ -71,7 +72,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--sdm-mode", default="auto", choices=("auto", "mlp", "baked"),
                     help="auto: the fused MLP on CUDA, the baked grid on the CPU (as the main job)")
-    ap.add_argument("--model", default=str(ROOT / "assets" / "models" / "sdm.toml"))
+    ap.add_argument("--model", default=str(SDM_MODEL))
     ap.add_argument("--out", default=None, help="training folder (default: a temporary one)")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                     help="override main-job settings (TrainConfig fields), e.g. std_anneal_start=0.3")

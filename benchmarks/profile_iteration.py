@@ -18,7 +18,8 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_train import ROOT, main_job_settings  # noqa: E402
+from bench_train import main_job_settings  # noqa: E402
+from corl_warp.assets import SDM_MODEL  # noqa: E402
 
 PHASE = "phase:"
 
@@ -81,7 +82,7 @@ def main() -> None:
     if args.by_phase:
         label_phases(torch)
     settings, _ = main_job_settings()
-    path = ROOT / "assets" / "models" / "sdm.toml"
+    path = SDM_MODEL
     model = load_model(path)
     model = model.with_effect("sdm", **dict(model.effect("sdm").to_toml_values(), mode=args.sdm_mode))
     acts = [torch.profiler.ProfilerActivity.CPU] + ([torch.profiler.ProfilerActivity.CUDA]

@@ -1,8 +1,8 @@
 """Hydrodynamic models: a vehicle plus an ordered list of effects, read from TOML model files.
 
-Format (shared/spec/effects.md)::
+Format (docs/spec/effects.md)::
 
-    vehicle = "assets/usd/reference_auv.usda"   # relative to the model file, the cwd or the package
+    vehicle = "assets/usd/reference_auv.usda"   # relative to the model file, the cwd, else the package's
 
     [[effect]]
     name = "buoyancy"
@@ -26,7 +26,8 @@ import numpy as np
 from .effects import Effect, make_effect
 from .errors import InputError
 from .io.atomic import atomic_write_text
-from .vehicle import REFERENCE_VEHICLE, Vehicle, load_vehicle, resolve_asset
+from .assets import REFERENCE_VEHICLE, asset_name, locate, resolve_asset
+from .vehicle import Vehicle, load_vehicle
 
 __all__ = ["HydroModel", "load_model", "model_from_effects"]
 
@@ -67,12 +68,9 @@ class HydroModel:
         return HydroModel(self.vehicle, [e for e in self.effects if e.name != name], self.path, self.description)
 
     def to_toml(self, relative_to: Path | None = None) -> str:
-        vpath = self.vehicle.path
-        if relative_to is not None:
-            try:
-                vpath = Path(_relpath(vpath, relative_to))
-            except ValueError:
-                pass
+        """The model file's text. Packaged files are named ``assets/...``; other files relative to
+        ``relative_to`` (the model file's folder) where given."""
+        vpath = _file_ref(self.vehicle.path, relative_to)
         lines = []
         if self.description:
             lines.append(f"description = {_toml_value(self.description)}")
@@ -80,8 +78,8 @@ class HydroModel:
         for e in self.effects:
             lines += ["", "[[effect]]", f"name = {_toml_value(e.name)}"]
             for k, v in e.to_toml_values().items():
-                if e.param(k).kind == "path" and relative_to is not None:
-                    v = _relpath(Path(v).resolve(), relative_to)
+                if e.param(k).kind == "path":
+                    v = _file_ref(Path(v), relative_to)
                 lines.append(f"{k} = {_toml_value(v)}")
         return "\n".join(lines) + "\n"
 
@@ -92,10 +90,19 @@ class HydroModel:
         return path
 
 
-def _relpath(target: Path, base: Path) -> str:
+def _file_ref(target: Path, base: Path | None) -> str:
+    """How a model file names a file: ``assets/...`` for a packaged one, else relative to ``base``."""
     import os
 
-    return os.path.relpath(target, base)
+    name = asset_name(target)
+    if name is not None:
+        return name
+    if base is None:
+        return str(target)
+    try:
+        return os.path.relpath(Path(target).resolve(), base)
+    except ValueError:  # another drive
+        return str(target)
 
 
 def _toml_value(v) -> str:
@@ -134,7 +141,7 @@ def _line_index(text: str):
 def load_model(path: str | Path) -> HydroModel:
     """Read and validate a model file. Unknown effects or parameters, wrong lengths and
     out-of-range values raise :class:`InputError` naming the file and line."""
-    path = Path(path)
+    path = locate(path)
     if not path.is_file():
         raise InputError(f"model file '{path}' does not exist")
     text = path.read_text()
@@ -151,7 +158,7 @@ def load_model(path: str | Path) -> HydroModel:
     for key in doc:
         if key not in TOP_LEVEL_KEYS:
             raise InputError(f"{at(None, key)}: unknown key '{key}' (allowed: {', '.join(TOP_LEVEL_KEYS)})")
-    vname = doc.get("vehicle", REFERENCE_VEHICLE)
+    vname = doc.get("vehicle", str(REFERENCE_VEHICLE))
     if not isinstance(vname, str):
         raise InputError(f"{at(None, 'vehicle')}: 'vehicle' must be a path string")
     try:

@@ -2,7 +2,7 @@
 
 Nothing about a vehicle is hard-coded in the library: every figure comes from the USD
 (attribute vocabulary in :mod:`corl_warp.scenes.authoring`). Frames and units follow
-shared/spec/vehicle.md: SI, body frame x forward / y left / z up.
+docs/spec/vehicle.md: SI, body frame x forward / y left / z up.
 """
 
 from __future__ import annotations
@@ -12,26 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .assets import REFERENCE_VEHICLE, locate, resolve_asset
 from .errors import InputError
 
+# REFERENCE_VEHICLE and resolve_asset live in corl_warp.assets; they are named here too because a
+# vehicle is where a user looks for them.
 __all__ = ["Vehicle", "load_vehicle", "resolve_asset", "REFERENCE_VEHICLE"]
-
-PACKAGE_ROOT = Path(__file__).resolve().parent.parent
-REFERENCE_VEHICLE = "assets/usd/reference_auv.usda"
-
-
-def resolve_asset(name: str | Path, relative_to: Path | None = None) -> Path:
-    """Find a file named in a model file: relative to that file, the working directory, or the package."""
-    p = Path(name)
-    if p.is_absolute():
-        candidates = [p]
-    else:
-        candidates = ([relative_to / p] if relative_to is not None else []) + [Path.cwd() / p, PACKAGE_ROOT / p]
-    for c in candidates:
-        if c.is_file():
-            return c.resolve()
-    tried = ", ".join(str(c) for c in candidates)
-    raise InputError(f"file '{name}' not found (looked in: {tried})")
 
 
 @dataclass(frozen=True, repr=False)
@@ -111,7 +97,7 @@ def load_vehicle(path: str | Path) -> Vehicle:
     """Read and validate a vehicle USD. Errors name the file, the prim and the attribute."""
     from pxr import Usd, UsdGeom, UsdPhysics
 
-    path = Path(path)
+    path = locate(path)
     if not path.is_file():
         raise InputError(f"vehicle USD '{path}' does not exist")
     stage = Usd.Stage.Open(str(path))

@@ -51,8 +51,7 @@ import sys
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-DEFAULT_MODEL = REPO / "assets" / "models" / "sdm.toml"
+from corl_warp.assets import SDM_MODEL as DEFAULT_MODEL  # buoyancy + the reference SDM, shipped in the package
 
 #: What the CPU main job trains with (see the module docstring); the PPO keys are the paper's.
 CPU_SETTINGS = dict(

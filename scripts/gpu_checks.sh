@@ -19,8 +19,8 @@ nvidia-smi --query-gpu=name,memory.total,clocks.max.sm,driver_version --format=c
 # a reference SDM made by an earlier 'weights' stage on this (warm) machine replaces the embedded one
 use_new_weights() {
   if [ -f /tmp/ref/reference_sdm.pt ]; then
-    cp /tmp/ref/reference_sdm.pt assets/data/reference_sdm.pt
-    echo "using the new reference SDM: $(sha256sum assets/data/reference_sdm.pt)"
+    cp /tmp/ref/reference_sdm.pt corl_warp/assets/data/reference_sdm.pt
+    echo "using the new reference SDM: $(sha256sum corl_warp/assets/data/reference_sdm.pt)"
   fi
 }
 for stage in "$@"; do
@@ -58,8 +58,8 @@ for stage in "$@"; do
               --eval-every "${every:-25}" --eval-from "${from:-0}" --sdm-mode "${mode:-baked}" --episodes 1000 ${sets:+--set ${sets//,/ }} \
               2>&1 | awk '/^it /{n++; if (n%50) next} {print; fflush()}' | tee "$out/bench_train_$envs.log" ;;
     weights|weights:*) lim=${stage#weights}; lim=${lim#:}; mkdir -p /tmp/ref; t0=$SECONDS
-            timeout "${lim:-540}" "$PY" -m corl_warp.cli --device cuda:0 sdm train --linear assets/data/linear.parquet \
-              --angular assets/data/angular.parquet --out /tmp/ref/reference_sdm.pt --no-progress 2>&1 | tail -30
+            timeout "${lim:-540}" "$PY" -m corl_warp.cli --device cuda:0 sdm train --linear corl_warp/assets/data/linear.parquet \
+              --angular corl_warp/assets/data/angular.parquet --out /tmp/ref/reference_sdm.pt --no-progress 2>&1 | tail -30
             echo "weights stage: $((SECONDS - t0)) s"
             ls -la /tmp/ref
             [ -f /tmp/ref/reference_sdm.pt.ckpt ] && "$PY" -c "import torch; print('checkpoint at epoch', \

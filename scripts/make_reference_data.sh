@@ -5,7 +5,7 @@
 #   usage: scripts/make_reference_data.sh OUTDIR [--device cuda:0]
 #
 # Tables are deterministic by seed (linear 0, angular 1, coupled 2) and stored as float32 Parquet;
-# the embedded tables in assets/data were made with this script on the project CPU machine and
+# the embedded tables in corl_warp/assets/data were made with this script on the project CPU machine and
 # the SDM on a GPU (see README), and the SDM file records the SHA-256 of the exact tables it was
 # trained on. Rerun = resume: the table sampler and the trainer both continue from their partial files.
 set -euo pipefail

@@ -22,9 +22,10 @@ def _warp_quiet():
 
 @pytest.fixture(scope="session")
 def vehicle():
-    from corl_warp.vehicle import REFERENCE_VEHICLE, load_vehicle, resolve_asset
+    from corl_warp.assets import REFERENCE_VEHICLE
+    from corl_warp.vehicle import load_vehicle
 
-    return load_vehicle(resolve_asset(REFERENCE_VEHICLE))
+    return load_vehicle(REFERENCE_VEHICLE)
 
 
 @pytest.fixture

@@ -11,7 +11,7 @@ import _coastdown_ref as ref
 from corl_warp.errors import InputError
 from corl_warp.sysid.coastdown import (AXES, detect_coast, fit_coastdown, model_toml, rk4_coast,
                                        write_model_toml)
-from corl_warp.vehicle import REFERENCE_VEHICLE, resolve_asset
+from corl_warp.assets import REFERENCE_VEHICLE
 
 REL_TOL = 0.05  # recovered linear coefficients within 5 % of the truth
 Z_MAX = 5.0  # ... and within 5 standard errors (errors are calibrated when v0 is fitted)
@@ -23,7 +23,7 @@ LOW_SPEED_ABS = 0.05  # below the crossover: |drag error| < this fraction of the
 
 @pytest.fixture(scope="module")
 def usd():
-    return resolve_asset(REFERENCE_VEHICLE)
+    return REFERENCE_VEHICLE
 
 
 @pytest.fixture(scope="module")
@@ -120,7 +120,7 @@ def test_missing_axes_error_or_fill(linear_logs, usd):
 def test_model_file(linear_fit, tmp_path):
     path = write_model_toml(linear_fit, tmp_path / "sub" / "linear.toml")
     doc = tomllib.loads(path.read_text())
-    assert doc["vehicle"] == REFERENCE_VEHICLE
+    assert doc["vehicle"] == "assets/usd/reference_auv.usda"  # the packaged vehicle, by its user-facing name
     assert [e["name"] for e in doc["effect"]] == ["buoyancy", "linear_drag"]
     np.testing.assert_allclose(doc["effect"][1]["d_pos"], linear_fit.d_pos, rtol=1e-6)
     np.testing.assert_allclose(doc["effect"][1]["d_neg"], linear_fit.d_neg, rtol=1e-6)

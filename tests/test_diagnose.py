@@ -17,6 +17,7 @@ import pandas as pd
 import pytest
 
 from corl_warp.cli import main
+from corl_warp.assets import EXAMPLE_NOMINAL_MODEL
 from corl_warp.diagnose import add_effect, add_effect_table, diagnose_logs, diagnose_table
 from corl_warp.diagnose.candidates import VOCABULARY
 from corl_warp.diagnose.select import make_folds
@@ -27,7 +28,7 @@ from corl_warp.sysid.replay import Trial, load_trials
 
 SEED = 1
 HALF = 0.5  # adding the top effect must cut the held-out error at least in half
-EXAMPLES = Path(__file__).resolve().parent.parent / "assets" / "examples"
+EXAMPLES = EXAMPLE_NOMINAL_MODEL.parent
 # recovered parameters of the added effect (fitted on all the data): (tolerance kind, value)
 PARAM_TOL = {"quadratic_drag": ("rtol", 0.1), "added_mass": ("rtol", 0.1), "current": ("atol", 0.01),
              "net_buoyancy": ("rtol", 0.05), "cob_offset": ("atol", 3e-4), "thruster_lag": ("rtol", 0.05),

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SDM_WEIGHTS = REPO / "assets" / "data" / "reference_sdm.pt"
+from corl_warp.assets import HULL_DRAG_MODEL, REFERENCE_SDM as SDM_WEIGHTS
 
 
 def _run(args: list[str], timeout: float = 600) -> subprocess.CompletedProcess:
@@ -25,7 +25,7 @@ def test_train_sdm_tiny(tmp_path):
     args = [str(REPO / "examples" / "train_sdm.py"), "--out", str(out), "--iterations", "2", "--envs", "64",
             "--episodes", "4", "--seed", "3"]
     if not SDM_WEIGHTS.is_file():  # the SDM weights are made by scripts/make_reference_data.sh
-        args += ["--model", str(REPO / "assets" / "models" / "hull_drag.toml")]
+        args += ["--model", str(HULL_DRAG_MODEL)]
     p = _run(args)
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
     for name in ("policy.pt", "model.toml", "eval.json", "config.json"):
@@ -62,7 +62,7 @@ def test_train_sdm_deterministic(tmp_path):
         args = [str(REPO / "examples" / "train_sdm.py"), "--out", str(out), "--iterations", "3", "--envs", "64",
                 "--episodes", "8", "--seed", "5"]
         if not SDM_WEIGHTS.is_file():
-            args += ["--model", str(REPO / "assets" / "models" / "hull_drag.toml")]
+            args += ["--model", str(HULL_DRAG_MODEL)]
         p = _run(args)
         assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
         reports.append(json.loads((out / "eval.json").read_text()))

@@ -173,10 +173,11 @@ def test_metric_helpers():
 
 
 def test_pd_stand_in_and_thrust_inverse():
-    from corl_warp.vehicle import REFERENCE_VEHICLE, load_vehicle, resolve_asset
+    from corl_warp.assets import REFERENCE_VEHICLE
+    from corl_warp.vehicle import load_vehicle
     from corl_warp.viewer.core import command_to_thrust
 
-    v = load_vehicle(resolve_asset(REFERENCE_VEHICLE))
+    v = load_vehicle(REFERENCE_VEHICLE)
     w = tank_box().waypoints[0]
     at_goal = np.r_[w.position, w.quat, np.zeros(6)]
     assert np.allclose(PDController(v)(observation(w, at_goal)), 0.0)

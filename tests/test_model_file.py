@@ -5,7 +5,7 @@ import pytest
 
 from corl_warp import InputError, load_model, load_vehicle
 from corl_warp.scenes.authoring import ThrusterDef, VehicleDef, write_vehicle_usd
-from corl_warp.vehicle import PACKAGE_ROOT, REFERENCE_VEHICLE
+from corl_warp.assets import REFERENCE_VEHICLE
 
 
 def write(tmp_path, text, name="m.toml"):
@@ -14,7 +14,7 @@ def write(tmp_path, text, name="m.toml"):
     return p
 
 
-GOOD = f'''vehicle = "{PACKAGE_ROOT / REFERENCE_VEHICLE}"
+GOOD = f'''vehicle = "{REFERENCE_VEHICLE}"
 
 [[effect]]
 name = "buoyancy"

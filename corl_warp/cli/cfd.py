@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-DEFAULT_MODEL = "assets/models/hull_drag.toml"
+from ..assets import HULL_DRAG_MODEL, asset_name
+
+DEFAULT_MODEL = asset_name(HULL_DRAG_MODEL)
 
 
 def register(sub) -> None:
@@ -24,9 +26,8 @@ def register(sub) -> None:
 def run_sample(args) -> int:
     from ..cfd.sample import sample_wrench_table
     from ..model import load_model
-    from ..vehicle import resolve_asset
 
-    model = load_model(resolve_asset(args.model))
+    model = load_model(args.model)
     try:
         sample_wrench_table(model, args.kind, args.n, args.out, seed=args.seed, max_lin=args.max_lin,
                             max_ang=args.max_ang, chunk=args.chunk, device=args.device)

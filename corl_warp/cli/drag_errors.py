@@ -17,7 +17,6 @@ def run(args) -> int:
     from ..cfd.drag_errors import drag_errors, markdown, write_report
     from ..io.tables import read_wrench_table
     from ..model import load_model
-    from ..vehicle import resolve_asset
 
     table = read_wrench_table(args.table)
     models = {}
@@ -25,7 +24,7 @@ def run(args) -> int:
         name = Path(m).stem
         if name in models:
             name = str(m)
-        models[name] = load_model(resolve_asset(m))
+        models[name] = load_model(m)
     res = drag_errors(table, models, device=args.device)
     paths = write_report(res, args.out)
     print(markdown(res))

@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ..assets import REFERENCE_VEHICLE, asset_name
+
 __all__ = ["register"]
 
 
@@ -22,7 +24,7 @@ def register(subparsers) -> None:
     t.add_argument("--linear", required=True, help="wrench table (CSV/Parquet) of linear-velocity cases")
     t.add_argument("--angular", required=True, help="wrench table (CSV/Parquet) of angular-velocity cases")
     t.add_argument("--out", required=True, help="SDM weights file to write (checkpoint: OUT.ckpt)")
-    t.add_argument("--vehicle", default="assets/usd/reference_auv.usda",
+    t.add_argument("--vehicle", default=asset_name(REFERENCE_VEHICLE),
                    help="vehicle USD the tables describe (its identity is stored in the SDM file)")
     t.add_argument("--epochs", type=int, default=200)
     t.add_argument("--hidden", type=int, nargs="+", default=[1024, 1024], help="hidden layer widths")
@@ -44,9 +46,9 @@ def register(subparsers) -> None:
 def _train(args) -> int:
     from ..sdm.file import vehicle_identity
     from ..sdm.train import SDMTrainConfig, checkpoint_path, train_sdm
-    from ..vehicle import load_vehicle, resolve_asset
+    from ..vehicle import load_vehicle
 
-    vehicle = vehicle_identity(load_vehicle(resolve_asset(args.vehicle)))
+    vehicle = vehicle_identity(load_vehicle(args.vehicle))
     cfg = SDMTrainConfig(
         hidden=tuple(args.hidden), activation=args.activation, epochs=args.epochs,
         lr_linear=args.lr_linear, lr_angular=args.lr_angular,

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import argparse
 
+from ..assets import REFERENCE_VEHICLE, asset_name
+
 __all__ = ["register"]
 
 
@@ -34,7 +36,7 @@ def register(subparsers) -> None:
                        description="Fit m dv/dt = -d v per axis and direction (+ heave buoyancy bias) to coast-down "
                                    "logs by RK4 integration and least squares; write a linear_drag model file.")
     c.add_argument("logs", nargs="+", metavar="LOG", help="trajectory logs, CSV or Parquet (spec/data-formats.md)")
-    c.add_argument("--vehicle", default="assets/usd/reference_auv.usda",
+    c.add_argument("--vehicle", default=asset_name(REFERENCE_VEHICLE),
                    help="vehicle USD: mass, inertia, dead bands (default: the reference AUV)")
     c.add_argument("--out", required=True, metavar="LINEAR.toml", help="model file to write")
     c.add_argument("--added-mass", type=_six, default=None, metavar="M6",

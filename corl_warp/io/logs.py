@@ -1,4 +1,4 @@
-"""Vehicle trajectory logs (shared/spec/data-formats.md): read, validate, write, split.
+"""Vehicle trajectory logs (docs/spec/data-formats.md): read, validate, write, split.
 
 A log is a table, CSV or Parquet, one row per sample:
 
@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..assets import locate
 from ..errors import InputError
 from .atomic import write_frame
 
@@ -91,9 +92,10 @@ def read_log(path: str | os.PathLike, *, max_gap: float = DEFAULT_MAX_GAP) -> pd
     allowed between consecutive rows of a trial.
 
     Raises :class:`InputError` naming the file, the row and the column on the first
-    problem found (see :func:`validate_log` for the checks).
+    problem found (see :func:`validate_log` for the checks). A name ``assets/...`` that is not
+    a file here is the packaged file of that name (e.g. the example logs).
     """
-    path = Path(path)
+    path = locate(path)
     fmt = _format(path)
     if not path.is_file():
         raise InputError(f"{path}: log file does not exist")

@@ -1,6 +1,6 @@
 """Hydrodynamic wrench tables (CFD or towing tank): read, validate, write.
 
-Format (shared/spec/data-formats.md): one row per sample, CSV or Parquet, header naming
+Format (docs/spec/data-formats.md): one row per sample, CSV or Parquet, header naming
 
 =====================  ===================================================  ========
 column                 meaning                                              unit
@@ -13,7 +13,7 @@ kind (optional)        ``linear``, ``angular`` or ``coupled``               -
 case (optional)        identifier of the CFD case                           -
 =====================  ===================================================  ========
 
-Body frame: x forward, y left, z up (shared/spec/vehicle.md). Extra columns are kept.
+Body frame: x forward, y left, z up (docs/spec/vehicle.md). Extra columns are kept.
 A ``linear`` row has p = q = r = 0 and an ``angular`` row u = v = w = 0 (within
 :data:`KIND_ZERO_TOL`).
 
@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..assets import locate
 from ..errors import InputError
 from .atomic import write_frame
 
@@ -146,9 +147,10 @@ def read_wrench_table(path: str | os.PathLike, require_wrench: bool = True) -> p
     file and the column/row on a missing or duplicate column, a non-numeric or non-finite
     value, a bad or inconsistent ``kind``, or an empty table. With ``require_wrench=False`` only
     the velocity columns are required (a table of query velocities); wrench columns present
-    are still validated.
+    are still validated. A name ``assets/...`` that is not a file here is the packaged table of
+    that name (e.g. ``assets/data/coupled.parquet``).
     """
-    path = Path(path)
+    path = locate(path)
     fmt = _format(path)
     if not path.is_file():
         raise InputError(f"wrench table '{path}' does not exist")

@@ -26,12 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ..assets import REEF_SCENE, TANK_SCENE, locate, resolve_asset
 from ..errors import InputError
 
 __all__ = ["SceneMesh", "Scene", "reef_meshes", "tank_meshes", "write_scene_usd", "write_reef_usd",
            "write_tank_usd", "read_scene", "load_scene", "scene_path", "heightfield"]
 
-SCENES = {"reef": "assets/usd/reef.usda", "tank": "assets/usd/tank.usda"}
+SCENES = {"reef": REEF_SCENE, "tank": TANK_SCENE}
 
 # Palettes (linear RGB in [0, 1])
 CORAL_COLORS = ((1.00, 0.50, 0.31), (0.95, 0.42, 0.62), (0.62, 0.36, 0.78), (0.98, 0.84, 0.30),
@@ -428,8 +429,6 @@ def write_tank_usd(path: str | Path, **kw) -> Path:
 
 def scene_path(name_or_path: str | Path) -> Path:
     """``"reef"`` / ``"tank"`` -> the shipped USD; anything else is a path."""
-    from ..vehicle import resolve_asset
-
     return resolve_asset(SCENES.get(str(name_or_path), name_or_path))
 
 
@@ -438,7 +437,7 @@ def read_scene(path: str | Path) -> Scene:
     is optional) into numpy meshes in world coordinates with per-vertex colours."""
     from pxr import Usd, UsdGeom
 
-    path = scene_path(path) if str(path) in SCENES else Path(path)
+    path = scene_path(path) if str(path) in SCENES else locate(path)
     if not path.is_file():
         raise InputError(f"scene USD '{path}' does not exist")
     stage = Usd.Stage.Open(str(path))

@@ -283,10 +283,11 @@ def _test_rmse(model, d: _NetData, chunk: int) -> dict[str, float]:
 
 
 def _default_vehicle() -> str:
-    from ..vehicle import REFERENCE_VEHICLE, load_vehicle, resolve_asset
+    from ..assets import REFERENCE_VEHICLE
+    from ..vehicle import load_vehicle
     from .file import vehicle_identity
 
-    return vehicle_identity(load_vehicle(resolve_asset(REFERENCE_VEHICLE)))
+    return vehicle_identity(load_vehicle(REFERENCE_VEHICLE))
 
 
 def _library_version() -> str:

@@ -461,13 +461,10 @@ def fit_coastdown(logs: Iterable[str | os.PathLike | pd.DataFrame], vehicle="ass
 def _vehicle_ref(vehicle: Path, out: Path) -> str:
     """How the model file names the vehicle: package-relative for the package's assets, else
     relative to the model file's folder (resolve_asset looks there first)."""
-    from ..vehicle import PACKAGE_ROOT
+    from ..assets import asset_name
 
     vehicle = Path(vehicle).resolve()
-    try:
-        return vehicle.relative_to(PACKAGE_ROOT).as_posix()
-    except ValueError:
-        return Path(os.path.relpath(vehicle, out.resolve().parent)).as_posix()
+    return asset_name(vehicle) or Path(os.path.relpath(vehicle, out.resolve().parent)).as_posix()
 
 
 def _num(x: float) -> str:

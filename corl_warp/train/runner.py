@@ -31,8 +31,8 @@ __all__ = ["TrainConfig", "TrainResult", "train", "ppo_train_cfg", "resolve_mode
            "default_num_envs", "DRAG_MODELS"]
 
 DRAG_MODELS = ("box", "linear", "sdm")
-LINEAR_MODEL = "assets/models/linear_sysid.toml"
-SDM_MODEL = "assets/models/sdm.toml"
+from ..assets import LINEAR_SYSID_MODEL as LINEAR_MODEL  # the drag models' files, shipped in the package
+from ..assets import SDM_MODEL
 CUDA_DEFAULT_ENVS = 10_000
 CPU_DEFAULT_ENVS = 1024
 

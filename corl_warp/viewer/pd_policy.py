@@ -22,10 +22,11 @@ def pd_policy_module(vehicle=None, **gains):
     import torch
 
     from ..missions import PDController
-    from ..vehicle import REFERENCE_VEHICLE, load_vehicle, resolve_asset
+    from ..assets import REFERENCE_VEHICLE
+    from ..vehicle import load_vehicle
 
     if vehicle is None:
-        vehicle = load_vehicle(resolve_asset(REFERENCE_VEHICLE))
+        vehicle = load_vehicle(REFERENCE_VEHICLE)
     pd = PDController(vehicle, **gains)
 
     def buf(a):

@@ -179,10 +179,11 @@ def replay_logs(paths, scene=None, pattern: Pattern | None = None, vehicle=None,
                 drag_model: str = "(log: measured)", viewer: VehicleViewer | None = None) -> dict:
     """Replay logs ``paths`` (one or two, in different colours) in a viewer until it is closed
     or ``duration`` s pass; returns the frame statistics of :meth:`ReplayApp.run`."""
-    from ..vehicle import REFERENCE_VEHICLE, load_vehicle, resolve_asset
+    from ..assets import REFERENCE_VEHICLE
+    from ..vehicle import load_vehicle
 
     if vehicle is None:
-        vehicle = load_vehicle(resolve_asset(REFERENCE_VEHICLE))
+        vehicle = load_vehicle(REFERENCE_VEHICLE)
     tracks = [load_track(p) for p in paths]
     own = viewer is None
     viewer = viewer or VehicleViewer(host=host, port=port, title="corl-warp replay")

@@ -94,7 +94,9 @@ def test_surge_on_cuda_matches_the_cpu_trajectory(tmp_path):
 @pytest.fixture(scope="module")
 def small_sdm():
     """The embedded reference SDM (3-1024-1024-6 x 2): the kernels the benchmarks use, compiled once."""
-    return Path(__file__).resolve().parents[2] / "assets" / "data" / "reference_sdm.pt"
+    from corl_warp.assets import REFERENCE_SDM
+
+    return REFERENCE_SDM
 
 
 @pytest.mark.parametrize("mode, precision, tol", [("mlp", "fp32", 1e-4), ("mlp", "tf32", 2e-3),

@@ -1,17 +1,16 @@
-"""Build the USD assets in assets/usd/ (run: python assets/build_assets.py).
+"""Write the reference vehicle's USD, corl_warp/assets/usd/reference_auv.usda (run: python scripts/build_assets.py).
 
-The reference vehicle's figures are those of shared/spec/vehicle.md; this script is the
-only place they are written down. Everything else reads them from the USD.
+The reference vehicle's figures are those of docs/spec/vehicle.md; this script is the only
+place in the code where they are written down. Everything else reads them from the USD.
 """
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
+from corl_warp.assets import REFERENCE_VEHICLE
 from corl_warp.scenes.authoring import ThrusterDef, VehicleDef, write_vehicle_usd
 
-HERE = Path(__file__).resolve().parent / "usd"
 S = math.sqrt(0.5)
 
 REFERENCE_AUV = VehicleDef(
@@ -33,7 +32,7 @@ REFERENCE_AUV = VehicleDef(
 
 
 def main() -> None:
-    out = write_vehicle_usd(REFERENCE_AUV, HERE / "reference_auv.usda")
+    out = write_vehicle_usd(REFERENCE_AUV, REFERENCE_VEHICLE)
     print(f"wrote {out}")
 
 
