@@ -11,7 +11,7 @@ RESULTS = Path(__file__).resolve().parent / "results"
 
 
 def setup_threads(device: str) -> None:
-    """One torch thread on the CPU: on a small shared machine more threads thrash (notes/rsl-rl.md)."""
+    """One torch thread on the CPU: on a small shared machine more threads thrash."""
     import torch
 
     if str(device).startswith("cpu"):

@@ -1,4 +1,4 @@
-"""Waypoint missions of the paper's evaluation protocols (shared/spec/paper.md), and their metrics.
+"""Waypoint missions of the evaluation protocols of the CORL-AUV paper (Roche et al.), and their metrics.
 
 Patterns
   * ``tank``: trace a box with 1.7 m sides, reaching a 3-D pose (position and yaw) at each
@@ -340,7 +340,7 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def thrust_to_command(vehicle, thrust: np.ndarray) -> np.ndarray:
-    """Invert the thrust curve (spec/vehicle.md): thrust [N] (N, T) -> commands in [-1, 1]."""
+    """Invert the thrust curve (docs/spec/vehicle.md): thrust [N] (N, T) -> commands in [-1, 1]."""
     thrust = np.atleast_2d(thrust)
     mx = np.where(thrust >= 0, vehicle.thruster_max_fwd, vehicle.thruster_max_rev)
     s = np.clip(np.abs(thrust) / mx, 0.0, 1.0) ** (1.0 / vehicle.thruster_exponent)

@@ -43,7 +43,7 @@ def rollout(sim: Simulator, x0: np.ndarray, commands: np.ndarray, progress=None)
 
 
 def log_frame(times: np.ndarray, states: np.ndarray, commands: np.ndarray, trial: str = "0") -> pd.DataFrame:
-    """A trajectory log (shared/spec/data-formats.md) from states (K, 13) and commands (K, T)."""
+    """A trajectory log (docs/spec/data-formats.md) from states (K, 13) and commands (K, T)."""
     df = pd.DataFrame(states, columns=LOG_STATE_COLUMNS)
     df.insert(0, "t", times)
     df.insert(1, "trial", trial)

@@ -3,22 +3,33 @@
 # the device tool, which carries at most 64 MiB per call *including this repo's tracked tree*
 # (~27 MiB with the embedded data): three chunks of 32 MiB in .devpkgs/s1..s3 (ignored by git).
 #
-#   usage: scripts/device_pack.sh            (needs ../shared/device/pack.sh and network access)
+#   usage: scripts/device_pack.sh            (needs network access to PyPI)
 #
 # On the device, in three calls straight after one another (the machine is given back 30 s after a
 # call), carrying .devpkgs/s1, then .devpkgs/s2, then .devpkgs/s3:
 #   mkdir -p /tmp/stage && cp .devpkgs/s1/* /tmp/stage/
 #   cp .devpkgs/s2/* /tmp/stage/
 #   cp .devpkgs/s3/chunk.* /tmp/stage/ && bash .devpkgs/s3/install.sh && export PYTHONPATH=/tmp/site:$PWD && ...
-# Left out against pack.sh's list: viser and its websockets/msgspec/zstandard (no viewer there),
-# newton's tests and examples; added: pyvers (tensordict needs it, the device image lacks it).
+# The device runs Python 3.12 on x86-64 Linux with torch, numpy, scipy, matplotlib, pandas,
+# tensorboard and onnx already installed. Left out: viser and its websockets/msgspec/zstandard (no
+# viewer there), newton's tests and examples, Warp's examples, tests and CPU compiler; added: pyvers
+# (tensordict needs it, the device image lacks it).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 work=$(mktemp -d)
-DEVICE_PKGS="warp-lang==1.19.0 newton==1.8.0 newton-usd-schemas rsl-rl-lib==5.5.1 usd-core==26.11 trimesh==5.2.5 \
-tensordict pyvers GitPython gitdb smmap" bash ../shared/device/pack.sh "$work/pack" > /dev/null
+DEVICE_PKGS=${DEVICE_PKGS:-"warp-lang==1.19.0 newton==1.8.0 newton-usd-schemas rsl-rl-lib==5.5.1 usd-core==26.11 \
+trimesh==5.2.5 tensordict pyvers GitPython gitdb smmap"}
+# shellcheck disable=SC2086  # DEVICE_PKGS is a list
+python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
+  --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_17_x86_64 \
+  --platform manylinux2014_x86_64 --platform manylinux1_x86_64 -d "$work/whl" $DEVICE_PKGS
 mkdir -p "$work/site"
-cat "$work"/pack/p*/chunk.* | xz -d | tar -C "$work/site" -xf -
+python3 - "$work/site" "$work"/whl/*.whl <<'PY'
+import sys, zipfile
+for wheel in sys.argv[2:]:
+    zipfile.ZipFile(wheel).extractall(sys.argv[1])
+PY
+rm -rf "$work/site/warp/examples" "$work/site/warp/tests" "$work/site/warp/bin/warp-clang.so"
 rm -rf "$work/site/newton/tests" "$work/site/newton/examples"
 find "$work/site" -name __pycache__ -type d -prune -exec rm -rf {} +
 tar -C "$work/site" -cf - . | xz -T2 -9e > "$work/site.tar.xz"
@@ -34,6 +45,5 @@ echo "installed into /tmp/site: $(ls /tmp/site | grep -c dist-info) packages"
 INNER
 grep -qxF "/.devpkgs/" .git/info/exclude 2>/dev/null || echo "/.devpkgs/" >> .git/info/exclude
 rm -rf "$work"
-sed -i "\#${work}#d" .git/info/exclude  # pack.sh notes its output folder there
 du -sh .devpkgs/s*
 echo "$i chunk(s) in .devpkgs/s1..s$i (git's tracked tree: $(git ls-files -z | xargs -0 du -cb | tail -1 | cut -f1) bytes)"

@@ -9,7 +9,7 @@ ODE solver, so they are independent of the RK4 integration under test:
 - quadratic: m v' = -c |v| v
 
 Sampled at 50 Hz with Gaussian noise (velocity 5 mm/s, angular rate 3 mrad/s, position
-5 mm) and written in the trajectory-log format of shared/spec/data-formats.md: body
+5 mm) and written in the trajectory-log format of docs/spec/data-formats.md: body
 velocities, world position of the COM, world-from-body quaternion (xyzw), cmd0..cmd5.
 """
 
@@ -26,7 +26,7 @@ __all__ = ["MASS", "INERTIA", "M_DIAG", "TRUE_D_POS", "TRUE_D_NEG", "TRUE_BIAS",
            "NOISE_VEL", "NOISE_RATE", "NOISE_POS", "command_pattern", "linear_coast", "quadratic_coast",
            "simulate_trial", "make_logs"]
 
-MASS = 25.90  # [kg], spec/vehicle.md
+MASS = 25.90  # [kg], docs/spec/vehicle.md
 INERTIA = np.array([0.4317, 1.1439, 1.4029])  # [kg m^2] diagonal about the COM
 M_DIAG = np.r_[np.full(3, MASS), INERTIA]  # m_eff per axis (no added mass)
 TRUE_D_POS = np.array([20.0, 35.0, 65.0, 1.5, 3.0, 2.5])  # [N s/m x3, N m s/rad x3]
@@ -40,7 +40,7 @@ NOISE_POS = 0.005  # [m]
 TRANS_SPEEDS = (0.3, 1.2)  # [m/s] range of speeds at thrust cut
 ROT_SPEEDS = (0.4, 1.5)  # [rad/s]
 
-# Thruster geometry of spec/vehicle.md (positions r_i [m], directions d_i), body frame at the COM.
+# Thruster geometry of docs/spec/vehicle.md (positions r_i [m], directions d_i), body frame at the COM.
 _R = np.array([[-0.4127, 0.1506, -0.0889], [-0.4127, -0.1506, -0.0889], [-0.3030, 0.1461, -0.1587],
                [-0.3030, -0.1461, -0.1587], [0.0585, 0.1461, -0.0540], [0.0585, -0.1461, -0.0540]])
 _D = np.array([[1, 0, 0], [1, 0, 0], [0, 0.7071, 0.7071], [0, -0.7071, 0.7071], [0, 0.7071, -0.7071],

@@ -1,6 +1,6 @@
 """Independent numpy references for the effect kernels and the 6-DOF equations of motion.
 
-Written from shared/spec/effects.md and Fossen's equations, not from the kernels.
+Written from docs/spec/effects.md and Fossen's equations, not from the kernels.
 Body frame, SI units; quaternions (x, y, z, w) world-from-body.
 """
 

@@ -140,7 +140,7 @@ def test_thruster_asymmetry(vehicle, rng):
 
 
 def test_thrust_curve_matches_spec(vehicle):
-    # spec/vehicle.md: dead band 0.08; +51.5 N s^2 forward, -40.2 N s^2 reverse
+    # docs/spec/vehicle.md: dead band 0.08; +51.5 N s^2 forward, -40.2 N s^2 reverse
     states = identity_states(4)
     cmd = np.zeros((4, 6))
     cmd[:, 0] = [0.08, 0.54, 1.0, -1.0]

@@ -1,4 +1,4 @@
-"""OpenFOAM forces function-object output (v1912 layout, shared/notes/openfoam.md section 4)."""
+"""OpenFOAM forces function-object output (the v1912 layout of force.dat / moment.dat)."""
 
 from __future__ import annotations
 

@@ -103,7 +103,7 @@ def test_torque_free_tumbling_conserves_angular_momentum(surge_vehicle):
     traj = run(sim, 600)  # 6 s: several flips
     L = np.array([ref.quat_to_matrix(x[3:7]) @ (I @ x[10:13]) for x in traj])
     drift = np.linalg.norm(L - L0, axis=1).max() / np.linalg.norm(L0)
-    assert drift < 5e-3  # semi-implicit Euler at 1 ms (shared/notes/newton-warp.md: 2.6e-3 over 12 s)
+    assert drift < 5e-3  # semi-implicit Euler at 1 ms (against scipy solve_ivp at rtol 1e-11: 2.6e-3 over 12 s)
     flips = np.sum(np.diff(np.sign(traj[:, 11])) != 0)
     assert flips >= 1  # the Dzhanibekov flip is reproduced
 

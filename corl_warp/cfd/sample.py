@@ -1,6 +1,6 @@
 """Sample body velocities over the operating range and tabulate a model's hydrodynamic wrench.
 
-Kinds (shared/spec/data-formats.md): ``linear`` samples (u, v, w) with p = q = r = 0,
+Kinds (docs/spec/data-formats.md): ``linear`` samples (u, v, w) with p = q = r = 0,
 ``angular`` samples (p, q, r) with u = v = w = 0, ``coupled`` samples all six. Velocities are
 uniform in [-max_lin, max_lin]^3 [m/s] and [-max_ang, max_ang]^3 [rad/s] (defaults 1 m/s and
 1.5 rad/s), drawn from ``numpy.random.default_rng(seed)`` so the table is a function of

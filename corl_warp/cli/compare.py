@@ -16,7 +16,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("compare", help="compare models on trajectory logs (velocity and residual-wrench error)",
                               description="Replay trajectory logs through each model with multiple-shooting windows "
                                           "of one horizon; report per-axis velocity RMSE and residual-wrench RMS.")
-    p.add_argument("logs", nargs="+", metavar="LOG", help="trajectory logs, CSV or Parquet (spec/data-formats.md)")
+    p.add_argument("logs", nargs="+", metavar="LOG", help="trajectory logs, CSV or Parquet (docs/spec/data-formats.md)")
     p.add_argument("--model", action="append", required=True, metavar="M.toml",
                    help="model file; repeat to compare several")
     p.add_argument("--horizon", default="1.0",

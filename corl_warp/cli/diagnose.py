@@ -22,7 +22,7 @@ def register(subparsers) -> None:
                     "of the vocabulary by the held-out share of the residual they explain, with a significance "
                     "verdict calibrated against a null; optionally add the best one and measure the held-out "
                     "error before and after.")
-    p.add_argument("logs", nargs="*", metavar="LOG", help="trajectory logs, CSV or Parquet (spec/data-formats.md)")
+    p.add_argument("logs", nargs="*", metavar="LOG", help="trajectory logs, CSV or Parquet (docs/spec/data-formats.md)")
     p.add_argument("--table", metavar="T.csv", default=None, help="diagnose on a wrench table instead of logs")
     p.add_argument("--model", required=True, metavar="M.toml", help="the model file to diagnose")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for report.json, report.html and figures")

@@ -17,7 +17,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("fit", help="fit effect coefficients of a model to trajectory logs",
                               description="Estimate the named effects' coefficients (an effect the model lacks is "
                                           "added); write the fitted model and a sidecar JSON of uncertainties.")
-    p.add_argument("logs", nargs="+", metavar="LOG", help="trajectory logs, CSV or Parquet (spec/data-formats.md)")
+    p.add_argument("logs", nargs="+", metavar="LOG", help="trajectory logs, CSV or Parquet (docs/spec/data-formats.md)")
     p.add_argument("--model", required=True, metavar="M.toml", help="starting model file")
     p.add_argument("--free", action="append", required=True, metavar="EFFECT[.param]",
                    help="effect (default parameter) or effect.param to estimate; repeat, or give several "

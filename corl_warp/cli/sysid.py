@@ -35,7 +35,7 @@ def register(subparsers) -> None:
     c = sub.add_parser("coastdown", help="linear diagonal drag from coast-down trials (the paper's system ID)",
                        description="Fit m dv/dt = -d v per axis and direction (+ heave buoyancy bias) to coast-down "
                                    "logs by RK4 integration and least squares; write a linear_drag model file.")
-    c.add_argument("logs", nargs="+", metavar="LOG", help="trajectory logs, CSV or Parquet (spec/data-formats.md)")
+    c.add_argument("logs", nargs="+", metavar="LOG", help="trajectory logs, CSV or Parquet (docs/spec/data-formats.md)")
     c.add_argument("--vehicle", default=asset_name(REFERENCE_VEHICLE),
                    help="vehicle USD: mass, inertia, dead bands (default: the reference AUV)")
     c.add_argument("--out", required=True, metavar="LINEAR.toml", help="model file to write")

@@ -5,7 +5,7 @@
     corl-warp trials excitation --model M.toml --n-trials 4 --duration 30 --kind steps|multisine|mixed \
         --noise realistic --out DIR --seed S
 
-All trials of one call run as parallel worlds; logs (spec/data-formats.md) are written to DIR
+All trials of one call run as parallel worlds; logs (docs/spec/data-formats.md) are written to DIR
 (``coastdown_<axis>_<pos|neg>.csv`` or ``excitation.csv``) with ``trials.json`` describing them.
 """
 

@@ -1,6 +1,6 @@
 """Read the OpenFOAM ``forces`` function object output into wrench-table rows.
 
-Layout (OpenFOAM v1912, shared/notes/openfoam.md section 4)::
+Layout (the ``forces`` function object of OpenFOAM v1912)::
 
     <case>/postProcessing/forces/<start time>/force.dat
     <case>/postProcessing/forces/<start time>/moment.dat
@@ -17,7 +17,7 @@ Physics and frames:
   hydrodynamic wrench of the wrench table (no sign change). A body moving along +x gives
   Fx < 0.
 - The values are in the STL (mesh) axes. They are taken to be the body axes of
-  shared/spec/vehicle.md (x forward, y left, z up), as the case generator must author them.
+  docs/spec/vehicle.md (x forward, y left, z up), as the case generator must author them.
 - Moments are about the CofR. The table wants them about the COM: by default the CofR is
   assumed to be at the COM (put the COM at the STL origin and ``CofR (0 0 0)``). If the
   COM is elsewhere, pass ``com`` (STL coordinates, [m]) and the moment is transferred:

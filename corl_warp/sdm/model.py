@@ -1,6 +1,6 @@
 """The surrogate drag model (SDM): two MLPs from body velocity to hydrodynamic wrench.
 
-``wrench = lin(u, v, w) + ang(p, q, r)``, with (shared/spec/vehicle.md)
+``wrench = lin(u, v, w) + ang(p, q, r)``, with (docs/spec/vehicle.md)
 
 - input ``nu`` (N, 6): (u, v, w) [m/s] body-frame COM velocity, (p, q, r) [rad/s] body-frame
   angular velocity;

@@ -1,4 +1,4 @@
-"""Train the SDM from wrench tables (the CORL-AUV recipe, shared/spec/paper.md).
+"""Train the SDM from wrench tables (the recipe of the CORL-AUV paper, Roche et al.).
 
 Two MLPs are trained independently: the linear net on the rows of the linear table with
 p = q = r = 0 (kind ``linear``, or no rotation), the angular net on the rows of the angular
@@ -44,7 +44,7 @@ _RUNTIME_FIELDS = ("device", "resume", "max_epochs_this_run", "progress", "vehic
 
 @dataclass
 class SDMTrainConfig:
-    """Hyperparameters; defaults are the paper's (shared/spec/paper.md, "SDM")."""
+    """Hyperparameters; defaults are the CORL-AUV paper's (Roche et al., its SDM section)."""
 
     hidden: tuple[int, ...] = (1024, 1024)  # hidden layer widths, both nets
     activation: str = "relu"  # relu | tanh | silu

@@ -51,7 +51,7 @@ def body_poses(states: np.ndarray, com: np.ndarray) -> np.ndarray:
 
 
 def command_to_thrust(vehicle, cmd: np.ndarray) -> np.ndarray:
-    """The default thrust curve (spec/vehicle.md): commands (N, T) -> thrust [N] (N, T)."""
+    """The default thrust curve (docs/spec/vehicle.md): commands (N, T) -> thrust [N] (N, T)."""
     a = np.clip(np.atleast_2d(cmd), -1.0, 1.0)
     db = vehicle.thruster_dead_band
     s = np.clip((np.abs(a) - db) / (1.0 - db), 0.0, None) ** vehicle.thruster_exponent

@@ -1,4 +1,4 @@
-"""Replay trajectory logs (shared/spec/data-formats.md) in the viewer, with a time slider."""
+"""Replay trajectory logs (docs/spec/data-formats.md) in the viewer, with a time slider."""
 
 from __future__ import annotations
 
