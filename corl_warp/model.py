@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .assets import REFERENCE_VEHICLE, asset_name, locate, resolve_asset
 from .effects import Effect, make_effect
 from .errors import InputError
 from .io.atomic import atomic_write_text
-from .assets import REFERENCE_VEHICLE, asset_name, locate, resolve_asset
 from .vehicle import Vehicle, load_vehicle
 
 __all__ = ["HydroModel", "load_model", "model_from_effects"]
