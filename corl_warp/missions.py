@@ -1,4 +1,4 @@
-"""Waypoint missions of the paper's evaluation protocols (shared/spec/paper.md), and their metrics.
+"""Waypoint missions of the evaluation protocols of the CORL-AUV paper (Roche et al.), and their metrics.
 
 Patterns
   * ``tank``: trace a box with 1.7 m sides, reaching a 3-D pose (position and yaw) at each
