@@ -65,11 +65,12 @@ def installed(tmp_path_factory):
                              **run).stdout.strip()
     deps = [p for p in sys.path if p.endswith(("site-packages", "dist-packages"))]
     (Path(purelib) / "_test_dependencies.pth").write_text("\n".join(deps) + "\n")
-    p = subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "-q", "--no-deps", str(wheel)],
-                       **run)
-    assert p.returncode == 0, p.stdout + p.stderr
-
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV")}
+    # --force-reinstall: the test venv's own (editable) corl_warp is visible through the .pth above, and
+    # pip would otherwise call the requirement satisfied and install nothing
+    p = subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "-q", "--no-deps",
+                        "--force-reinstall", str(wheel)], cwd=tmp, env=env, **run)
+    assert p.returncode == 0, p.stdout + p.stderr
     env["PATH"] = str(bindir) + os.pathsep + env.get("PATH", "")
     return wheel, bindir, env
 
