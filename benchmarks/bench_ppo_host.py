@@ -16,7 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import environment, save, setup_threads  # noqa: E402
-from bench_train import main_job_settings  # noqa: E402
+from bench_train import main_job  # noqa: E402
 
 
 def null_env(num_envs: int, device: str, num_obs: int = 17, num_actions: int = 6, max_len: int = 500):
@@ -47,35 +47,33 @@ def null_env(num_envs: int, device: str, num_obs: int = 17, num_actions: int = 6
 
 
 def run(envs: int, device: str, iterations: int, fused: bool) -> dict:
+    from dataclasses import replace
+
     import torch
 
-    from corl_warp.train.runner import TrainConfig, make_runner, ppo_train_cfg
+    from corl_warp.train.config import ppo_train_cfg
+    from corl_warp.train.runner import PoseRunner
 
-    settings, _ = main_job_settings()
-    cfg = TrainConfig(num_envs=envs, iterations=iterations, device=device, **settings)
+    job, _ = main_job()
+    cfg = replace(job, iterations=iterations, device=device, env=replace(job.env, num_envs=envs),
+                  ppo=replace(job.ppo, fused_adam=fused))
     torch.manual_seed(0)
-    runner = make_runner(null_env(envs, device), ppo_train_cfg(cfg), None, device, fused_adam=fused)
     times = []
-    original = runner.logger.log
-
-    def log(**kw):
-        times.append((float(kw["collect_time"]), float(kw["learn_time"])))
-        original(**kw)
-
-    runner.logger.log = log
+    runner = PoseRunner(null_env(envs, device), ppo_train_cfg(cfg), None, device, print_fn=lambda *a, **k: None,
+                        on_record=lambda rec: times.append((rec["collect_s"], rec["learn_s"])))
     runner.learn(num_learning_iterations=iterations, init_at_random_ep_len=True)
     steady = times[2:] if len(times) > 4 else times  # the first iterations warm up caches and kernels
     collect = statistics.median(t[0] for t in steady)
     update = statistics.median(t[1] for t in steady)
     return {"envs": envs, "optimizer": "fused Adam" if fused else "rsl-rl Adam", "iterations": iterations,
             "collect_s_per_it": collect, "update_s_per_it": update,
-            "env_steps_per_s_collection": cfg.num_steps_per_env * envs / collect}
+            "env_steps_per_s_collection": cfg.ppo.num_steps_per_env * envs / collect}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cpu")
-    ap.add_argument("--envs", type=int, nargs="+", default=[1024])
+    ap.add_argument("--envs", type=int, nargs="+", default=[main_job()[0].env.num_envs])
     ap.add_argument("--iterations", type=int, default=12)
     args = ap.parse_args()
     setup_threads(args.device)

@@ -19,6 +19,7 @@ import statistics
 import sys
 import tempfile
 import time
+from dataclasses import asdict, replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -27,54 +28,33 @@ from _common import environment, save, setup_threads  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def main_job_settings() -> dict:
-    """examples/train_sdm.py's settings (one definition of them)."""
+def main_job():
+    """examples/train_sdm.py's main-job TrainConfig and its SDM loader (one definition of them)."""
     spec = importlib.util.spec_from_file_location("train_sdm_example", ROOT / "examples" / "train_sdm.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    return mod.CPU_SETTINGS, mod.sdm_model
-
-
-def parse_overrides(items: list[str]) -> dict:
-    """KEY=VALUE strings as TrainConfig fields of the right type."""
-    import dataclasses
-
-    from corl_warp.train.runner import TrainConfig
-
-    fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
-    out = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or key not in fields:
-            raise SystemExit(f"error: --set {item!r}: expected KEY=VALUE with KEY a TrainConfig field")
-        default = fields[key].default
-        if isinstance(default, bool):
-            out[key] = value.lower() in ("1", "true", "yes")
-        elif isinstance(default, (int, float)) and not isinstance(default, bool):
-            out[key] = type(default)(value)
-        elif key == "final_std":
-            out[key] = None if value.lower() == "none" else float(value)
-        else:
-            out[key] = value
-    return out
+    return mod.main_job_config(), mod.sdm_model
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    job, sdm_model = main_job()
     ap.add_argument("--device", default="cpu")
-    ap.add_argument("--envs", type=int, default=1024)
-    ap.add_argument("--iterations", type=int, default=1200, help="planned iterations (sets the std-cap schedule)")
+    ap.add_argument("--envs", type=int, default=job.env.num_envs)
+    ap.add_argument("--iterations", type=int, default=job.iterations,
+                    help="planned iterations (sets the std-cap schedule)")
     ap.add_argument("--eval-every", type=int, default=50)
     ap.add_argument("--eval-from", type=int, default=0, help="first iteration to evaluate at")
     ap.add_argument("--episodes", type=int, default=1000)
     ap.add_argument("--target", type=float, default=0.9)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=job.env.seed)
     ap.add_argument("--sdm-mode", default="auto", choices=("auto", "mlp", "baked"),
                     help="auto: the fused MLP on CUDA, the baked grid on the CPU (as the main job)")
     ap.add_argument("--model", default=str(ROOT / "assets" / "models" / "sdm.toml"))
     ap.add_argument("--out", default=None, help="training folder (default: a temporary one)")
-    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
-                    help="override main-job settings (TrainConfig fields), e.g. std_anneal_start=0.3")
+    ap.add_argument("--set", nargs="*", default=[], metavar="PATH=VALUE",
+                    help="override main-job settings (TrainConfig fields, dotted or by a unique name), "
+                         "e.g. std_anneal_start=0.3 or ppo.desired_kl=0.02")
     args = ap.parse_args()
 
     import torch
@@ -83,11 +63,10 @@ def main() -> None:
     wp.config.log_level = wp.LOG_WARNING
     setup_threads(args.device)
     from corl_warp.model import load_model
+    from corl_warp.train.config import apply_overrides
     from corl_warp.train.evaluate import EvalConfig, evaluate
-    from corl_warp.train.runner import TrainConfig, resolve_device, train
+    from corl_warp.train.runner import resolve_device, train
 
-    settings, sdm_model = main_job_settings()
-    settings = dict(settings, **parse_overrides(args.set))
     device = resolve_device(args.device)
     if args.sdm_mode == "auto":
         model, _ = sdm_model(Path(args.model), device)
@@ -121,14 +100,15 @@ def main() -> None:
             return True
         return False
 
-    cfg = TrainConfig(model=str(args.model), num_envs=args.envs, iterations=args.iterations, out=str(out),
-                      seed=args.seed, device=device, save_interval=max(50, args.iterations), export=False,
-                      **settings)
+    cfg = replace(job, model=str(args.model), iterations=args.iterations, out=str(out), device=device,
+                  save_interval=max(50, args.iterations), export=False,
+                  env=replace(job.env, num_envs=args.envs, seed=args.seed))
+    cfg = apply_overrides(cfg, args.set)
     clock["t0"] = time.perf_counter()
     result = train(cfg, model=model, on_iteration=on_iteration)
     hist = result.history
     skip = hist[2:] if len(hist) > 4 else hist  # the first iterations carry graph capture and warm-up
-    steps = cfg.num_steps_per_env * args.envs
+    steps = cfg.ppo.num_steps_per_env * cfg.env.num_envs
     summary = {
         "envs": args.envs, "sdm_mode": mode, "iterations_run": len(hist),
         "reached_target": clock["reached"] is not None, "target": args.target,
@@ -146,8 +126,7 @@ def main() -> None:
     print(f"{args.envs:7d} {str(mode):>6s} {summary['collect_s_per_iteration_median']:12.4f} "
           f"{summary['update_s_per_iteration_median']:11.4f} {summary['env_steps_per_s_collection_median']:12.3e} "
           f"{itt:>9s} {ttt:>14s}")
-    payload = {"env": environment(device), "settings": {**vars(args), "main_job_settings": {
-        k: list(v) if isinstance(v, tuple) else v for k, v in settings.items()}},
+    payload = {"env": environment(device), "settings": {**vars(args), "train_config": asdict(cfg)},
         "summary": summary, "evaluations": evals,
         "history": [{k: r[k] for k in ("it", "collect_s", "learn_s", "success", "action_std")} for r in hist]}
     path = save(f"bench_train-{args.envs}", payload)

@@ -4,67 +4,70 @@
     python benchmarks/profile_iteration.py --by-phase      # torch ops per iteration in each phase
 
 ``--by-phase`` counts the torch operators called directly in each phase of an iteration (env.step,
-the policy's act, PPO's process_env_step, the update, rsl-rl's logger, returns): on a host-bound
-GPU run each is about one kernel launch, so the counts say where the host time goes, on any device.
+the policy's act, PPO's process_env_step, the update, rsl-rl's logger, returns; found from the
+profiler's Python stacks): on a host-bound GPU run each is about one kernel launch, so the counts
+say where the host time goes, on any device.
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
-import functools
+import re
 import sys
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_train import ROOT, main_job_settings  # noqa: E402
+from bench_train import ROOT, main_job  # noqa: E402
 
-PHASE = "phase:"
+#: (file suffix, function) of each phase of an rsl-rl iteration, and its label
+PHASES = ((("corl_warp/train/env.py", "step"), "env.step"), (("rsl_rl/algorithms/ppo.py", "act"), "ppo.act"),
+          (("rsl_rl/algorithms/ppo.py", "process_env_step"), "ppo.process_env_step"),
+          (("rsl_rl/algorithms/ppo.py", "update"), "ppo.update"),
+          (("rsl_rl/algorithms/ppo.py", "compute_returns"), "ppo.compute_returns"),
+          (("rsl_rl/utils/logger.py", "process_env_step"), "logger.process_env_step"),
+          (("rsl_rl/utils/logger.py", "log"), "logger.log"))
 
 
-def label_phases(torch) -> None:
-    """Wrap each phase of an rsl-rl iteration in a profiler range named ``phase:<name>``."""
-    import rsl_rl.algorithms.ppo as ppo
-    import rsl_rl.utils.logger as logger
+def _is_python(name: str) -> bool:
+    """A Python call recorded by the profiler's stack tracer ("path(line): function", "<built-in ...>")."""
+    return name.startswith("<built-in") or re.match(r".+\(\d+\): \S+$", name) is not None
 
-    from corl_warp.train.env import AUVPoseEnv
 
-    def wrap(cls, name, label):
-        f = getattr(cls, name)
-
-        @functools.wraps(f)
-        def g(*a, **k):
-            with torch.profiler.record_function(PHASE + label):
-                return f(*a, **k)
-        setattr(cls, name, g)
-
-    for cls, name, label in ((AUVPoseEnv, "step", "env.step"), (ppo.PPO, "act", "ppo.act"),
-                             (ppo.PPO, "process_env_step", "ppo.process_env_step"), (ppo.PPO, "update", "ppo.update"),
-                             (ppo.PPO, "compute_returns", "ppo.compute_returns"),
-                             (logger.Logger, "process_env_step", "logger.process_env_step"),
-                             (logger.Logger, "log", "logger.log")):
-        wrap(cls, name, label)
+def _phase(event) -> str | None:
+    """The phase of a torch operator called from Python (None for one called by another operator)."""
+    p = event.cpu_parent
+    if p is None or not _is_python(p.name):
+        return None
+    while p is not None:
+        where, _, func = p.name.rpartition(": ")
+        path = where.rsplit("(", 1)[0].replace("\\", "/")
+        for (suffix, name), label in PHASES:
+            if func == name and path.endswith(suffix):
+                return label
+        p = p.cpu_parent
+    return "outside"
 
 
 def ops_by_phase(events, iterations: int) -> dict[str, float]:
-    """Torch operators per iteration called directly inside each phase (others: 'outside')."""
+    """Torch operators per iteration called directly (not from inside another operator) in each phase,
+    found from the profiler's Python stacks (others: 'outside')."""
     count = collections.Counter()
     for e in events:
-        if e.name.startswith(PHASE):
-            continue
-        p = e.cpu_parent
-        if p is None:
-            count["outside"] += 1
-        elif p.name.startswith(PHASE):
-            count[p.name[len(PHASE):]] += 1
+        if not _is_python(e.name):
+            phase = _phase(e)
+            if phase is not None:
+                count[phase] += 1
     return {k: v / iterations for k, v in count.most_common()}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cpu")
-    ap.add_argument("--envs", type=int, default=1024)
+    job, _ = main_job()
+    ap.add_argument("--envs", type=int, default=job.env.num_envs)
     ap.add_argument("--sdm-mode", default="baked", choices=("mlp", "baked"))
     ap.add_argument("--iterations", type=int, default=2, help="profiled iterations (after 2 warm-up ones)")
     ap.add_argument("--rows", type=int, default=30)
@@ -76,17 +79,14 @@ def main() -> None:
 
     wp.config.log_level = wp.LOG_WARNING
     from corl_warp.model import load_model
-    from corl_warp.train.runner import TrainConfig, train
+    from corl_warp.train.runner import train
 
-    if args.by_phase:
-        label_phases(torch)
-    settings, _ = main_job_settings()
     path = ROOT / "assets" / "models" / "sdm.toml"
     model = load_model(path)
     model = model.with_effect("sdm", **dict(model.effect("sdm").to_toml_values(), mode=args.sdm_mode))
     acts = [torch.profiler.ProfilerActivity.CPU] + ([torch.profiler.ProfilerActivity.CUDA]
                                                     if args.device.startswith("cuda") else [])
-    prof = torch.profiler.profile(activities=acts)
+    prof = torch.profiler.profile(activities=acts, with_stack=args.by_phase)
 
     def hook(runner, rec):
         if rec["it"] == 1:
@@ -96,8 +96,8 @@ def main() -> None:
             return True
         return False
 
-    cfg = TrainConfig(model=str(path), num_envs=args.envs, iterations=100, out=tempfile.mkdtemp(prefix="prof_"),
-                      device=args.device, export=False, **settings)
+    cfg = replace(job, model=str(path), iterations=100, out=tempfile.mkdtemp(prefix="prof_"), device=args.device,
+                  export=False, env=replace(job.env, num_envs=args.envs))
     train(cfg, model=model, on_iteration=hook)
     if args.by_phase:
         phases = ops_by_phase(prof.events(), args.iterations)

@@ -20,7 +20,7 @@ On the CPU the SDM runs in its ``baked`` mode: each of its two MLPs tabulated on
 grid over its training range and interpolated trilinearly - a faster evaluation of the same SDM
 (``mode = "baked"`` in the written ``model.toml``). On CUDA the fused MLP kernel is used.
 
-The settings (``CPU_SETTINGS`` below) keep the paper's PPO (5 learning epochs, 4 mini-batches,
+The settings (``main_job_config`` below) keep the paper's PPO (5 learning epochs, 4 mini-batches,
 adaptive-KL schedule, initial learning rate 5e-4, gamma 0.99) and its balanced reward, and set
 what the paper leaves open for a small CPU budget (1024 worlds instead of 10,000):
 
@@ -49,32 +49,25 @@ import math
 import shutil
 import sys
 import time
+from dataclasses import asdict, replace
 from pathlib import Path
+
+from corl_warp.train.config import TrainConfig
+from corl_warp.train.evaluate import EvalConfig
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_MODEL = REPO / "assets" / "models" / "sdm.toml"
 
-#: What the CPU main job trains with (see the module docstring); the PPO keys are the paper's.
-CPU_SETTINGS = dict(
-    reward="balanced",
-    reward_overrides="lambda_pw=1.0,pw_scale=3.0,lambda_pf=0.5,pf_scale=0.2",
-    obs_normalization=True,
-    init_std=0.5,
-    entropy_coef=0.005,
-    final_std=0.05,
-    std_anneal_start=0.5,
-    use_clipped_value_loss=False,
-    hidden_dims=(64, 64),
-    num_steps_per_env=24,
-    # the paper's PPO settings (also TrainConfig's defaults)
-    num_learning_epochs=5,
-    num_mini_batches=4,
-    learning_rate=5.0e-4,
-    desired_kl=0.01,
-    gamma=0.99,
-)
-DEFAULT_ITERATIONS = 1200
-DEFAULT_ENVS = 1024
+
+def main_job_config() -> TrainConfig:
+    """What the CPU main job trains with (see the module docstring): TrainConfig's defaults (the
+    paper's PPO and balanced reward) with these changes."""
+    d = TrainConfig()
+    return replace(
+        d, iterations=1200,
+        env=replace(d.env, num_envs=1024, reward_overrides="lambda_pw=1.0,pw_scale=3.0,lambda_pf=0.5,pf_scale=0.2"),
+        policy=replace(d.policy, obs_normalization=True, init_std=0.5, final_std=0.05),
+        ppo=replace(d.ppo, entropy_coef=0.005, use_clipped_value_loss=False))
 
 
 def sdm_model(path: Path, device: str):
@@ -99,13 +92,14 @@ def sdm_model(path: Path, device: str):
 
 
 def main(argv=None) -> int:
+    main_job = main_job_config()
     ap = argparse.ArgumentParser(description="Train the SDM pose controller with PPO on the CPU and evaluate it.",
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("--out", default="runs/train_sdm", help="output folder")
-    ap.add_argument("--iterations", type=int, default=DEFAULT_ITERATIONS, help="PPO iterations")
-    ap.add_argument("--envs", type=int, default=DEFAULT_ENVS, help="parallel worlds")
-    ap.add_argument("--seed", type=int, default=0, help="seed of training (and of the evaluation stream)")
-    ap.add_argument("--episodes", type=int, default=100, help="held-out evaluation episodes")
+    ap.add_argument("--iterations", type=int, default=main_job.iterations, help="PPO iterations")
+    ap.add_argument("--envs", type=int, default=main_job.env.num_envs, help="parallel worlds")
+    ap.add_argument("--seed", type=int, default=main_job.env.seed, help="seed of training (and of the evaluation stream)")
+    ap.add_argument("--episodes", type=int, default=EvalConfig.episodes, help="held-out evaluation episodes")
     ap.add_argument("--model", default=str(DEFAULT_MODEL), help="model file to train on (default: the SDM model)")
     ap.add_argument("--device", default="cpu", help="cpu | cuda | cuda:<k>")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (1: deterministic, best on small VMs)")
@@ -115,8 +109,8 @@ def main(argv=None) -> int:
     import torch
     import warp as wp
 
-    from corl_warp.train.evaluate import EvalConfig, evaluate
-    from corl_warp.train.runner import TrainConfig, resolve_device, train
+    from corl_warp.train.evaluate import evaluate
+    from corl_warp.train.runner import resolve_device, train
 
     torch.set_num_threads(max(1, args.threads))
     wp.config.log_level = wp.LOG_WARNING
@@ -129,8 +123,8 @@ def main(argv=None) -> int:
     if note:
         print(note)
 
-    cfg = TrainConfig(model=str(out / "model.toml"), num_envs=args.envs, iterations=args.iterations, out=str(out),
-                      seed=args.seed, device=device, save_interval=max(50, args.iterations), **CPU_SETTINGS)
+    cfg = replace(main_job, model=str(out / "model.toml"), iterations=args.iterations, out=str(out), device=device,
+                  save_interval=max(50, args.iterations), env=replace(main_job.env, num_envs=args.envs, seed=args.seed))
     result = train(cfg, model=model)
     if result.interrupted or "jit" not in result.exported:
         print("training interrupted; no evaluation", file=sys.stderr)
@@ -145,8 +139,7 @@ def main(argv=None) -> int:
     t_end = time.time()
     # the timings and settings of this run next to the report
     report["train_sdm"] = {"iterations": args.iterations, "envs": args.envs, "seed": args.seed, "device": device,
-                           "sdm_mode_note": note, "settings": {k: list(v) if isinstance(v, tuple) else v
-                                                               for k, v in CPU_SETTINGS.items()},
+                           "sdm_mode_note": note, "settings": asdict(cfg),
                            "seconds": {"train": round(t_train - t0, 1), "evaluate": round(t_end - t_train, 1),
                                        "total": round(t_end - t0, 1)}}
     from corl_warp.io.atomic import atomic_write_text

@@ -26,7 +26,7 @@ def main(argv=None) -> int:
     from corl_warp.missions import PDController, make_pattern
     from corl_warp.model import load_model, model_from_effects
     from corl_warp.scenes.reef import read_scene
-    from corl_warp.viewer import VehicleViewer, load_policy
+    from corl_warp.viewer import VehicleViewer, policy_controller
     from corl_warp.viewer.live import LiveApp
     from corl_warp.simulator import Simulator
 
@@ -35,7 +35,7 @@ def main(argv=None) -> int:
     sim = Simulator(model, 1, device="cpu")
     reef = read_scene("reef")
     pattern = make_pattern("field", origin=reef.pattern_origin, heading=reef.pattern_heading)
-    controller = load_policy(args.policy) if args.policy else PDController(model.vehicle)
+    controller = policy_controller(args.policy) if args.policy else PDController(model.vehicle)
     with VehicleViewer(port=args.port, title="corl-warp reef") as viewer:
         stats = LiveApp(viewer, sim, reef, pattern, controller).run(duration=args.duration)
     print(f"flew {stats['sim_time']:.1f} s; last mission: {stats['mission']}")

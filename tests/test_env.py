@@ -12,7 +12,8 @@ from scipy import stats
 from scipy.spatial.transform import Rotation
 
 from corl_warp.model import model_from_effects
-from corl_warp.train.env import FAIL_RANGE, FAIL_UNHEALTHY, AUVPoseEnv, PoseEnvConfig
+from corl_warp.train.config import PoseEnvConfig
+from corl_warp.train.env import FAIL_RANGE, FAIL_UNHEALTHY, AUVPoseEnv
 from corl_warp.train.randomization import MassProperties, payload_mass_properties
 from corl_warp.train.rewards import (REWARDS, orientation_error_numpy, reward_numpy, reward_spec, reward_warp)
 
@@ -360,12 +361,13 @@ def test_payload_in_env(model):
 
 # -- PPO, checkpoints, export, evaluation ----------------------------------------------------
 def test_short_ppo_run_learns_and_exports(model, tmp_path):
+    from corl_warp.train.config import PolicyConfig, TrainConfig
     from corl_warp.train.evaluate import EvalConfig, evaluate
-    from corl_warp.train.runner import TrainConfig, train
+    from corl_warp.train.runner import train
 
     lines = []
-    cfg = TrainConfig(num_envs=256, iterations=20, out=str(tmp_path / "run"), seed=0, device="cpu",
-                      obs_normalization=True, save_interval=10)
+    cfg = TrainConfig(env=PoseEnvConfig(num_envs=256, seed=0), iterations=20, out=str(tmp_path / "run"),
+                      device="cpu", policy=PolicyConfig(obs_normalization=True), save_interval=10)
     res = train(cfg, model=model, print_fn=lambda *a, **k: lines.append(" ".join(map(str, a))))
     r = np.array([h["step_reward"] for h in res.history])
     assert len(r) == 20 and np.isfinite(r).all()
@@ -383,8 +385,9 @@ def test_short_ppo_run_learns_and_exports(model, tmp_path):
     assert len(fails) >= 10 and all(0.0 <= e.value <= 1.0 for e in fails)
     assert {"Metrics/step_reward", "Episode/final_pos_err", "Episode/success"} <= set(acc.Tags()["scalars"])
     # resume continues the iteration count
-    cfg2 = TrainConfig(num_envs=64, iterations=1, out=str(tmp_path / "resumed"), resume=str(res.checkpoint),
-                       device="cpu", obs_normalization=True, export=False)
+    cfg2 = TrainConfig(env=PoseEnvConfig(num_envs=64), iterations=1, out=str(tmp_path / "resumed"),
+                       resume=str(res.checkpoint), device="cpu", policy=PolicyConfig(obs_normalization=True),
+                       export=False)
     res2 = train(cfg2, model=model, print_fn=lambda *a, **k: None)
     assert res2.history[0]["it"] == 20 and res2.checkpoint.name == "model_20.pt"
     # the exported policy on held-out episodes
@@ -454,11 +457,12 @@ def test_reward_scale(model):
 
 def test_std_cap_schedule(model, tmp_path):
     """final_std caps the action std from std_anneal_start on, down to final_std at the last iteration."""
-    from corl_warp.train.runner import TrainConfig, train
+    from corl_warp.train.config import PolicyConfig, PPOConfig, TrainConfig
+    from corl_warp.train.runner import train
 
-    cfg = TrainConfig(num_envs=32, iterations=4, num_steps_per_env=4, out=str(tmp_path / "run"), device="cpu",
-                      init_std=0.8, final_std=0.1, std_anneal_start=0.5, export=False,
-                      use_clipped_value_loss=False, entropy_coef=0.01)
+    cfg = TrainConfig(env=PoseEnvConfig(num_envs=32), iterations=4, out=str(tmp_path / "run"), device="cpu",
+                      policy=PolicyConfig(init_std=0.8, final_std=0.1, std_anneal_start=0.5), export=False,
+                      ppo=PPOConfig(num_steps_per_env=4, use_clipped_value_loss=False, entropy_coef=0.01))
     res = train(cfg, model=model, print_fn=lambda *a, **k: None)
     std = [h["action_std"] for h in res.history]  # as used in each iteration's last mini-batch (before the cap)
     assert std[0] > 0.7 and std[1] > 0.7 and std[2] > 0.7  # no cap before half-way
@@ -472,7 +476,8 @@ def test_std_cap_schedule(model, tmp_path):
 
 def test_on_iteration_stops_training_and_in_memory_policy_matches_export(model, tmp_path):
     """on_iteration returning True ends training there (checkpoint + export), as bench_train uses it."""
-    from corl_warp.train.runner import TrainConfig, train
+    from corl_warp.train.config import PolicyConfig, PPOConfig, TrainConfig
+    from corl_warp.train.runner import train
 
     seen, policies = [], []
 
@@ -481,8 +486,8 @@ def test_on_iteration_stops_training_and_in_memory_policy_matches_export(model, 
         policies.append(runner.alg.get_policy().as_jit().eval())
         return rec["it"] == 2
 
-    cfg = TrainConfig(num_envs=32, iterations=10, num_steps_per_env=4, out=str(tmp_path / "run"), device="cpu",
-                      obs_normalization=True)
+    cfg = TrainConfig(env=PoseEnvConfig(num_envs=32), iterations=10, ppo=PPOConfig(num_steps_per_env=4),
+                      out=str(tmp_path / "run"), device="cpu", policy=PolicyConfig(obs_normalization=True))
     res = train(cfg, model=model, print_fn=lambda *a, **k: None, on_iteration=hook)
     assert seen == [0, 1, 2] and len(res.history) == 3 and not res.interrupted
     assert res.checkpoint.name == "model_2.pt" and res.checkpoint.is_file()
@@ -494,11 +499,13 @@ def test_on_iteration_stops_training_and_in_memory_policy_matches_export(model, 
 
 def test_std_cap_reaches_final_std_at_std_anneal_end(model, tmp_path):
     """std_anneal_end: the cap reaches final_std at that fraction of the iterations, then stays there."""
-    from corl_warp.train.runner import TrainConfig, train
+    from corl_warp.train.config import PolicyConfig, PPOConfig, TrainConfig
+    from corl_warp.train.runner import train
 
-    cfg = TrainConfig(num_envs=32, iterations=4, num_steps_per_env=4, out=str(tmp_path / "run"), device="cpu",
-                      init_std=0.8, final_std=0.1, std_anneal_start=0.25, std_anneal_end=0.5, export=False,
-                      use_clipped_value_loss=False, entropy_coef=0.01)
+    cfg = TrainConfig(env=PoseEnvConfig(num_envs=32), iterations=4, out=str(tmp_path / "run"), device="cpu",
+                      policy=PolicyConfig(init_std=0.8, final_std=0.1, std_anneal_start=0.25, std_anneal_end=0.5),
+                      export=False,
+                      ppo=PPOConfig(num_steps_per_env=4, use_clipped_value_loss=False, entropy_coef=0.01))
     res = train(cfg, model=model, print_fn=lambda *a, **k: None)
     std = [h["action_std"] for h in res.history]
     assert std[0] > 0.7 and std[1] > 0.7  # the cap starts after iteration 1 (k = 1) ...
@@ -509,45 +516,16 @@ def test_std_cap_reaches_final_std_at_std_anneal_end(model, tmp_path):
 
 
 def test_other_rsl_rl_major_version_is_refused_with_the_fix(monkeypatch):
-    """rsl-rl 6.x restructured the Logger and PPO internals the runner hooks into: say so, with the fix."""
+    """The trainer subclasses rsl-rl 6.x's runner, PPO and Logger (5.x differs): say so, with the fix."""
     import importlib.metadata
 
     from corl_warp.errors import InputError
     from corl_warp.train import runner
 
     runner._check_rsl_rl_version()  # the installed one is supported
-    monkeypatch.setattr(importlib.metadata, "version", lambda name: "6.1.0")
-    with pytest.raises(InputError, match=r"needs rsl-rl-lib 5\.x, found 6\.1\.0.*<6"):
-        runner._runner_class()
-
-
-def test_fused_adam_swap_keeps_the_update_and_the_learning_rate():
-    """The trainer's CUDA swap to torch's fused Adam (checked here with the CPU fused kernel)."""
-    from types import SimpleNamespace
-
-    from corl_warp.train.runner import _use_fused_adam
-
-    torch.manual_seed(0)
-    nets = [torch.nn.Linear(5, 4), torch.nn.Linear(5, 4)]
-    nets[1].load_state_dict(nets[0].state_dict())
-    ref = torch.optim.Adam(nets[0].parameters(), lr=3e-3)
-    runner = SimpleNamespace(alg=SimpleNamespace(optimizer=torch.optim.Adam(nets[1].parameters(), lr=3e-3)))
-    _use_fused_adam(runner)
-    opt = runner.alg.optimizer
-    assert opt.defaults["fused"] and opt.param_groups[0]["lr"] == 3e-3
-    x = torch.randn(16, 5)
-    for k in range(5):
-        for o, net in ((ref, nets[0]), (opt, nets[1])):
-            for g in o.param_groups:  # rsl-rl's adaptive schedule writes the lr into the groups
-                g["lr"] = 3e-3 * (k + 1)
-            o.zero_grad()
-            (net(x) ** 2).mean().backward()
-            o.step()
-    for a, b in zip(nets[0].parameters(), nets[1].parameters()):
-        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
-    before = runner.alg.optimizer
-    _use_fused_adam(runner)
-    assert runner.alg.optimizer is before, "an optimizer already fused is kept"
+    monkeypatch.setattr(importlib.metadata, "version", lambda name: "5.5.1")
+    with pytest.raises(InputError, match=r"needs rsl-rl-lib 6\.x, found 5\.5\.1.*<7"):
+        runner._check_rsl_rl_version()
 
 
 def test_ppo_settings_and_top_level_names_import_without_warp():
@@ -557,7 +535,7 @@ def test_ppo_settings_and_top_level_names_import_without_warp():
     import sys
 
     code = ("import sys; sys.modules['warp'] = None\n"
-            "from corl_warp.train.runner import TrainConfig, ppo_train_cfg\n"
+            "from corl_warp.train.config import TrainConfig, ppo_train_cfg\n"
             "assert ppo_train_cfg(TrainConfig())['algorithm']['num_mini_batches'] == 4\n"
             "import corl_warp; assert 'InputError' in dir(corl_warp); corl_warp.InputError\n"
             "try:\n    corl_warp.Simulator\nexcept ImportError:\n    print('needs warp')\n")

@@ -151,11 +151,11 @@ def test_policy_mode_and_stream_worlds_in_process(tmp_path):
     from corl_warp import Simulator, model_from_effects
     from corl_warp.missions import make_pattern
     from corl_warp.scenes.reef import read_scene
-    from corl_warp.viewer import VehicleViewer, export_pd_policy, load_policy, stream_worlds
+    from corl_warp.viewer import VehicleViewer, export_pd_policy, policy_controller, stream_worlds
     from corl_warp.viewer.live import LiveApp
 
     wp.config.quiet = True
-    policy = load_policy(export_pd_policy(tmp_path / "pd.pt"))
+    policy = policy_controller(export_pd_policy(tmp_path / "pd.pt"))
     model = model_from_effects(["buoyancy", "inertia_box"])
     sim = Simulator(model, 1, device="cpu")
     scene = read_scene("tank")

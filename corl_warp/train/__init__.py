@@ -1,11 +1,17 @@
 """Training and evaluation of pose controllers with rsl-rl PPO.
 
-- :mod:`corl_warp.train.env`: :class:`AUVPoseEnv`, the rsl-rl ``VecEnv`` of the pose task, and
-  :class:`PoseEnvConfig`.
+- :mod:`corl_warp.train.config`: the configuration, stated once: :class:`TrainConfig` with its
+  sections :class:`PoseEnvConfig`, :class:`PPOConfig`, :class:`PolicyConfig`, :class:`ViewConfig`;
+  ``ppo_train_cfg`` makes rsl-rl's dict of it.
+- :mod:`corl_warp.train.env`: :class:`AUVPoseEnv`, the rsl-rl ``VecEnv`` of the pose task.
 - :mod:`corl_warp.train.rewards`: the paper's rewards (Warp functions + numpy references).
 - :mod:`corl_warp.train.randomization`: buoyancy domain randomisation and payloads.
-- :mod:`corl_warp.train.runner`: :func:`train` (rsl-rl ``OnPolicyRunner``).
+- :mod:`corl_warp.train.runner`: :func:`train`, with :class:`PoseRunner` (rsl-rl's ``OnPolicyRunner``).
+- :mod:`corl_warp.train.ppo`: :class:`PosePPO` (rsl-rl's PPO; fused Adam, action-std cap).
+- :mod:`corl_warp.train.logger`: :class:`IterationLogger` (one line per iteration, per-episode figures).
+- :mod:`corl_warp.train.wrappers`: :class:`RenderWrapper` (the live view as a VecEnv wrapper).
 - :mod:`corl_warp.train.evaluate`: :func:`evaluate` a TorchScript policy on held-out episodes.
+- :mod:`corl_warp.train.policy`: :func:`load_policy`, the one loader of exported policies.
 
 Names are imported lazily (torch and rsl-rl are heavy).
 """
@@ -14,8 +20,11 @@ from __future__ import annotations
 
 from .._lazy import lazy_names
 
-_WHERE = {"AUVPoseEnv": "env", "PoseEnvConfig": "env", "TrainConfig": "runner", "TrainResult": "runner",
-          "train": "runner", "EvalConfig": "evaluate", "evaluate": "evaluate", "reward_spec": "rewards",
-          "REWARDS": "rewards", "payload_mass_properties": "randomization"}
+_WHERE = {"AUVPoseEnv": "env", "PoseEnvConfig": "config", "PPOConfig": "config", "PolicyConfig": "config",
+          "ViewConfig": "config", "TrainConfig": "config", "ppo_train_cfg": "config", "apply_overrides": "config",
+          "TrainResult": "runner", "train": "runner", "PoseRunner": "runner", "PosePPO": "ppo",
+          "IterationLogger": "logger", "RenderWrapper": "wrappers", "EvalConfig": "evaluate",
+          "evaluate": "evaluate", "load_policy": "policy", "reward_spec": "rewards", "REWARDS": "rewards",
+          "payload_mass_properties": "randomization"}
 __all__ = list(_WHERE)
 __getattr__, __dir__ = lazy_names(__name__, _WHERE)

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, replace
 
 import numpy as np
 import torch
@@ -36,11 +36,12 @@ from tensordict import TensorDict
 from ..errors import InputError
 from ..kernels.state import STATE_WIDTH
 from ..simulator import Simulator
+from .config import PoseEnvConfig, default_num_envs
 from .randomization import (MassProperties, buoyancy_arrays, payload_mass_properties, per_world_buoyancy,
                             private_model, sample_attitude, sample_ball)
 from .rewards import Coeffs, orientation_error, quat_canonical, reward_func, reward_spec
 
-__all__ = ["PoseEnvConfig", "AUVPoseEnv", "OBS_NAMES", "FAIL_NONE", "FAIL_RANGE", "FAIL_UNHEALTHY"]
+__all__ = ["AUVPoseEnv", "OBS_NAMES", "FAIL_NONE", "FAIL_RANGE", "FAIL_UNHEALTHY"]
 
 OBS_NAMES = ("qg_x", "qg_y", "qg_z", "qg_w", "q_x", "q_y", "q_z", "q_w", "u", "v", "w", "p", "q", "r",
              "dx_b", "dy_b", "dz_b")
@@ -49,51 +50,6 @@ NUM_OBS = len(OBS_NAMES)
 FAIL_NONE = wp.constant(0)  # episode still running, or ended by time-out
 FAIL_RANGE = wp.constant(1)  # left the fail radius
 FAIL_UNHEALTHY = wp.constant(2)  # non-finite or out-of-range state (simulator health kernel)
-
-
-@dataclass
-class PoseEnvConfig:
-    """Flat configuration of :class:`AUVPoseEnv` (turned into a dict only for rsl-rl)."""
-
-    num_envs: int = 1024  # parallel worlds
-    dt: float = 0.02  # [s] control step
-    substeps: int = 2  # physics substeps per control step
-    episode_length_s: float = 10.0  # [s]
-    reward: str = "balanced"  # conservative | balanced | aggressive | survey
-    reward_overrides: str = ""  # coefficient overrides "key=value,...", e.g. "p_scale=3.0" (default: the paper's)
-    reward_scale: float = 1.0  # the reward handed to PPO is this times the reward (the logs show it unscaled)
-    spawn_radius: float = 5.0  # [m] start position uniform in this ball about the goal
-    spawn_yaw_range: float = math.pi  # [rad] start yaw uniform in +/- this
-    spawn_tilt_range: float = math.radians(15.0)  # [rad] start roll and pitch uniform in +/- this
-    goal_yaw_range: float = math.pi  # [rad] goal yaw uniform in +/- this (goal roll = pitch = 0)
-    fail_radius: float = 10.0  # [m] failure when the COM is farther than this from the goal
-    success_pos: float = 0.20  # [m] success tolerance on ||p||
-    success_ori_deg: float = 25.0  # [deg] success tolerance on the orientation error
-    success_hold_s: float = 1.0  # [s] tolerances must hold over the last this-long of the episode
-    dr_volume_frac: float = 0.01  # [-] volume uniform in V0 (1 +/- this) per reset; 0 = off
-    dr_cob_radius: float = 0.01  # [m] COB offset += uniform in a ball of this radius per reset; 0 = off
-    payload_mass: float = 0.0  # [kg] point payload (0 = none)
-    payload_x: float = -0.35  # [m] payload position, body frame, from the nominal COM (stern)
-    payload_y: float = 0.0  # [m]
-    payload_z: float = 0.0  # [m]
-    payload_volume: float = 0.0  # [m^3] the payload's own displaced volume
-    seed: int = 0  # seed of the spawn / goal / DR streams
-    seed_stream: int = 0  # 0 training, 1 evaluation: disjoint random streams for one seed
-
-    def validate(self) -> None:
-        if self.num_envs < 1:
-            raise InputError(f"num_envs must be >= 1, got {self.num_envs}")
-        if self.dt <= 0 or self.episode_length_s < self.dt:
-            raise InputError(f"need dt > 0 and episode_length_s >= dt (got {self.dt}, {self.episode_length_s})")
-        if not self.reward_scale > 0:
-            raise InputError(f"reward_scale must be > 0, got {self.reward_scale}")
-        for name in ("spawn_radius", "fail_radius", "dr_volume_frac", "dr_cob_radius", "payload_mass",
-                     "payload_volume", "success_hold_s"):
-            if getattr(self, name) < 0:
-                raise InputError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if self.dr_volume_frac >= 1.0:
-            raise InputError(f"dr_volume_frac must be < 1, got {self.dr_volume_frac}")
-        reward_spec(self.reward, self.reward_overrides)
 
 
 # -- seeds ---------------------------------------------------------------------------------
@@ -399,7 +355,7 @@ class AUVPoseEnv(VecEnv):
 
     Args:
         model: the :class:`~corl_warp.model.HydroModel` (copied; the caller's is not modified).
-        cfg: :class:`PoseEnvConfig`.
+        cfg: :class:`~corl_warp.train.config.PoseEnvConfig` (``num_envs=None``: the device's default).
         device: Warp/torch device ("cpu", "cuda:0"); default Warp's preferred device.
     """
 
@@ -407,11 +363,13 @@ class AUVPoseEnv(VecEnv):
         cfg = cfg or PoseEnvConfig()
         cfg.validate()
         wp.init()
+        wdev = wp.get_device(device)
+        self.device = str(wdev)  # "cpu" | "cuda:0": the same string for Warp and torch
+        if cfg.num_envs is None:
+            cfg = replace(cfg, num_envs=default_num_envs(self.device))
         self.config = cfg
         self.cfg = asdict(cfg)  # rsl-rl's Logger and W&B read this
         self.reward = reward_spec(cfg.reward, cfg.reward_overrides)
-        wdev = wp.get_device(device)
-        self.device = str(wdev)  # "cpu" | "cuda:0": the same string for Warp and torch
         n = self.num_envs = int(cfg.num_envs)
         self.num_actions = model.vehicle.num_thrusters
         self.num_obs = NUM_OBS

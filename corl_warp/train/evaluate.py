@@ -27,8 +27,10 @@ import numpy as np
 
 from ..errors import InputError
 from ..io.atomic import atomic_write_text
+from .config import PoseEnvConfig
+from .policy import load_policy
 
-__all__ = ["EvalConfig", "evaluate", "load_policy"]
+__all__ = ["EvalConfig", "evaluate"]
 
 
 @dataclass
@@ -44,26 +46,10 @@ class EvalConfig:
     dr_volume_frac: float = 0.0  # [-] buoyancy randomisation during evaluation (default off)
     dr_cob_radius: float = 0.0  # [m]
     payload_mass: float = 0.0  # [kg] point payload at the stern
-    reward: str = "balanced"  # only for the reported mean return
-    success_pos: float = 0.20  # [m]
-    success_ori_deg: float = 25.0  # [deg]
-    success_hold_s: float = 1.0  # [s]
-
-
-def load_policy(path: str | Path, device: str):
-    """A TorchScript policy (obs (B, 17) -> actions (B, 6)), checked on a dummy batch."""
-    import torch
-
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"policy file '{path}' does not exist")
-    try:
-        policy = torch.jit.load(str(path), map_location=device)
-    except Exception as e:
-        raise InputError(f"{path}: not a TorchScript policy ({type(e).__name__}); a training checkpoint "
-                         "(model_<it>.pt) is not one: pass <out>/exported/policy.pt") from None
-    policy.eval()
-    return policy
+    reward: str = PoseEnvConfig.reward  # only for the reported mean return
+    success_pos: float = PoseEnvConfig.success_pos  # [m] (the task's tolerances)
+    success_ori_deg: float = PoseEnvConfig.success_ori_deg  # [deg]
+    success_hold_s: float = PoseEnvConfig.success_hold_s  # [s]
 
 
 def _stats(x: np.ndarray) -> dict:
@@ -77,7 +63,7 @@ def evaluate(cfg: EvalConfig, model=None, policy=None) -> dict:
     """Run the policy on ``cfg.episodes`` held-out episodes; return (and write) the report."""
     import torch
 
-    from .env import FAIL_RANGE, FAIL_UNHEALTHY, AUVPoseEnv, PoseEnvConfig
+    from .env import FAIL_RANGE, FAIL_UNHEALTHY, AUVPoseEnv
     from .runner import resolve_device, resolve_model
 
     if cfg.episodes < 1:

@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import importlib
 
-__all__ = ["VehicleViewer", "replay_logs", "run_manual", "run_policy", "stream_worlds", "load_policy",
+__all__ = ["VehicleViewer", "replay_logs", "run_manual", "run_policy", "stream_worlds", "policy_controller",
            "export_pd_policy", "load_track"]
 
 _WHERE = {"VehicleViewer": "core", "replay_logs": "replay", "load_track": "replay", "run_manual": "live",
-          "run_policy": "live", "load_policy": "live", "stream_worlds": "stream", "export_pd_policy": "pd_policy"}
+          "run_policy": "live", "policy_controller": "live", "stream_worlds": "stream", "export_pd_policy": "pd_policy"}
 
 
 def __getattr__(name):

@@ -9,7 +9,7 @@ import numpy as np
 from ..missions import Mission, Pattern, observation
 from .core import VEHICLE_COLORS, VehicleViewer
 
-__all__ = ["LiveApp", "run_manual", "run_policy", "load_policy", "drag_model_name"]
+__all__ = ["LiveApp", "run_manual", "run_policy", "policy_controller", "drag_model_name"]
 
 DRAG_EFFECTS = ("sdm", "inertia_box", "linear_drag", "quadratic_drag", "coupled_drag")
 
@@ -20,30 +20,28 @@ def drag_model_name(model) -> str:
     return " + ".join(names) if names else "none"
 
 
-def load_policy(path):
-    """A TorchScript policy file -> callable (N, 17) float32 observations -> (N, 6) commands in [-1, 1]."""
-    try:
-        import torch
-    except ImportError as e:  # pragma: no cover
-        raise ImportError("policies need torch: pip install torch") from e
+def policy_controller(policy, num_actions: int = 6):
+    """A TorchScript policy (a file, loaded by :func:`corl_warp.train.policy.load_policy`, or the
+    module) as a callable (N, 17) float32 observations -> (N, ``num_actions``) commands in [-1, 1]."""
+    import torch
+
     from ..errors import InputError
+    from ..train.policy import load_policy
 
-    try:
-        net = torch.jit.load(str(path), map_location="cpu").eval()
-    except Exception as e:
-        raise InputError(f"{path}: not a TorchScript policy ({e})") from e
+    net, where = (policy, "policy") if isinstance(policy, torch.nn.Module) else (load_policy(policy), policy)
 
-    def policy(obs: np.ndarray) -> np.ndarray:
+    def controller(obs: np.ndarray) -> np.ndarray:
         with torch.inference_mode():
             out = net(torch.as_tensor(np.atleast_2d(obs), dtype=torch.float32))
         if isinstance(out, (tuple, list)):
             out = out[0]
         out = out.detach().cpu().numpy().reshape(len(np.atleast_2d(obs)), -1)
-        if out.shape[1] != 6:
-            raise InputError(f"{path}: policy returned {out.shape[1]} actions, expected 6 thruster commands")
+        if out.shape[1] != num_actions:
+            raise InputError(f"{where}: policy returned {out.shape[1]} actions, expected {num_actions} thruster "
+                             "commands")
         return np.clip(out, -1.0, 1.0)
 
-    return policy
+    return controller
 
 
 class LiveApp:
@@ -205,7 +203,7 @@ def run_policy(policy, pattern: Pattern, model_path=None, scene=None, host="127.
                device=None, speed: float = 1.0, loop: bool = True, viewer: VehicleViewer | None = None) -> dict:
     """Fly ``pattern`` with ``policy`` (a TorchScript file or a callable obs -> commands)."""
     sim = _setup(model_path, device)
-    controller = load_policy(policy) if not callable(policy) else policy
+    controller = policy_controller(policy) if not callable(policy) else policy
     own = viewer is None
     viewer = viewer or VehicleViewer(host=host, port=port, title="corl-warp mission")
     try:
