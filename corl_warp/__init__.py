@@ -1,7 +1,7 @@
 """corl_warp: underwater vehicles on Warp and Newton.
 
 The names below are imported on first use, so that ``import corl_warp`` (and its torch-only parts,
-such as :mod:`corl_warp.train.runner`'s PPO settings) does not start Warp.
+such as :mod:`corl_warp.train.config`'s PPO settings) does not start Warp.
 """
 
 from __future__ import annotations

@@ -295,3 +295,49 @@ def test_env_config_default_worlds_follow_the_device():
     assert PoseEnvConfig().num_envs is None and default_num_envs("cpu") == CPU_DEFAULT_ENVS == 1024
     assert default_num_envs("cuda:0") == 10_000
     assert dataclasses.asdict(TrainConfig())["env"] == dataclasses.asdict(PoseEnvConfig())
+
+
+def test_ctrl_c_saves_a_checkpoint_that_resumes(tmp_path):
+    """A KeyboardInterrupt during training (Ctrl-C; SIGTERM on the command line) saves the last finished
+    iteration's checkpoint, and training resumes from it."""
+    from corl_warp import model_from_effects
+    from corl_warp.train.runner import train
+
+    def interrupt(runner, rec):
+        if rec["it"] == 1:
+            raise KeyboardInterrupt
+
+    model = model_from_effects(["buoyancy", "inertia_box"])
+    cfg = TrainConfig(env=PoseEnvConfig(num_envs=16), iterations=5, ppo=PPOConfig(num_steps_per_env=4),
+                      out=str(tmp_path / "run"), device="cpu", export=False)
+    res = train(cfg, model=model, print_fn=lambda *a, **k: None, on_iteration=interrupt)
+    assert res.interrupted and res.checkpoint.name == "model_1.pt" and len(res.history) == 2
+    saved = torch.load(res.checkpoint, weights_only=True)
+    assert saved["iter"] == 1
+    res2 = train(dataclasses.replace(cfg, out=str(tmp_path / "resumed"), iterations=1, resume=str(res.checkpoint)),
+                 model=model, print_fn=lambda *a, **k: None)
+    assert not res2.interrupted and [r["it"] for r in res2.history] == [2]
+
+
+def test_one_load_policy_for_evaluation_and_viewer(tmp_path):
+    """train.policy.load_policy reads TorchScript only; the viewer's controller is built on it."""
+    import numpy as np
+
+    from corl_warp.train.policy import load_policy
+    from corl_warp.viewer.live import policy_controller
+
+    class Gain(torch.nn.Module):
+        def forward(self, obs):
+            return 3.0 * obs[:, :6]
+
+    torch.jit.script(Gain()).save(str(tmp_path / "policy.pt"))
+    net = load_policy(tmp_path / "policy.pt")
+    obs = np.linspace(-1, 1, 2 * NUM_OBS, dtype=np.float32).reshape(2, NUM_OBS)
+    torch.testing.assert_close(net(torch.as_tensor(obs)), 3.0 * torch.as_tensor(obs[:, :NUM_ACTIONS]))
+    np.testing.assert_allclose(policy_controller(tmp_path / "policy.pt")(obs), np.clip(3 * obs[:, :NUM_ACTIONS], -1, 1))
+    np.testing.assert_allclose(policy_controller(net)(obs[0]), np.clip(3 * obs[:1, :NUM_ACTIONS], -1, 1))
+    torch.save({"actor_state_dict": {}}, tmp_path / "model_3.pt")  # a checkpoint is not a policy
+    with pytest.raises(InputError, match=r"model_3\.pt: not a TorchScript policy.*exported/policy\.pt"):
+        load_policy(tmp_path / "model_3.pt")
+    with pytest.raises(InputError, match="does not exist"):
+        policy_controller(tmp_path / "nope.pt")

@@ -222,41 +222,39 @@ def train(cfg: TrainConfig, model=None, print_fn=print, on_iteration=None) -> Tr
         {"train": _config_json(cfg), "env": env.cfg, "effects": model.effect_names, "device": device,
          "obs": list(_obs_names()), "rsl_rl": train_cfg}, indent=2, default=str) + "\n")
 
-    viewer = None
-    if cfg.view.enabled and rank == 0:
-        env, viewer = _with_live_view(env, cfg, print_fn)
-
     def on_record(rec):
         if on_iteration is not None and on_iteration(runner, rec):
             raise StopTraining
 
-    runner = PoseRunner(env, train_cfg, str(out), device, print_fn=print_fn, verbose=cfg.verbose,
-                        on_record=on_record)
-    with contextlib.suppress(Exception):
-        import corl_warp
-
-        runner.add_git_repo_to_log(corl_warp.__file__)
-    if cfg.resume:
-        runner.load(cfg.resume, map_location=device)
-        print_fn(f"resumed from {cfg.resume}: {runner.current_learning_iteration + 1} iterations done")
-    print_fn(f"training {n} envs on {device}: drag {cfg.drag if cfg.model is None else cfg.model}, "
-             f"reward {cfg.env.reward}, {cfg.iterations} iterations x {cfg.ppo.num_steps_per_env} steps -> {out}")
     interrupted = False
-    try:
+    with contextlib.ExitStack() as closing:
+        if cfg.view.enabled and rank == 0:
+            env, viewer = _with_live_view(env, cfg, print_fn)
+            closing.callback(viewer.close)  # frees its port however training ends
+        runner = PoseRunner(env, train_cfg, str(out), device, print_fn=print_fn, verbose=cfg.verbose,
+                            on_record=on_record)
+        with contextlib.suppress(Exception):
+            import corl_warp
+
+            runner.add_git_repo_to_log(corl_warp.__file__)
+        if cfg.resume:
+            runner.load(cfg.resume, map_location=device)
+            it = runner.current_learning_iteration
+            print_fn(f"resumed from {cfg.resume}: {0 if it is None else it + 1} iterations done")
+        print_fn(f"training {n} envs on {device}: drag {cfg.drag if cfg.model is None else cfg.model}, "
+                 f"reward {cfg.env.reward}, {cfg.iterations} iterations x {cfg.ppo.num_steps_per_env} steps -> {out}")
         try:
-            runner.learn(num_learning_iterations=int(cfg.iterations), init_at_random_ep_len=True)
-        except StopTraining:
-            runner.save(str(_checkpoint_path(runner, out)))
-            print_fn(f"stopped by on_iteration after iteration {runner.current_learning_iteration + 1}")
-        checkpoint = _checkpoint_path(runner, out)
-    except KeyboardInterrupt:
-        interrupted = True
-        checkpoint = _checkpoint_path(runner, out)
-        runner.save(str(checkpoint))
-        print_fn(f"interrupted: saved {checkpoint}")
-    finally:
-        if viewer is not None:
-            viewer.close()
+            try:
+                runner.learn(num_learning_iterations=int(cfg.iterations), init_at_random_ep_len=True)
+            except StopTraining:
+                runner.save(str(_checkpoint_path(runner, out)))
+                print_fn(f"stopped by on_iteration after iteration {runner.current_learning_iteration + 1}")
+            checkpoint = _checkpoint_path(runner, out)
+        except KeyboardInterrupt:
+            interrupted = True
+            checkpoint = _checkpoint_path(runner, out)
+            runner.save(str(checkpoint))
+            print_fn(f"interrupted: saved {checkpoint}")
     exported = _export(runner, out) if cfg.export and rank == 0 else {}
     if exported:
         print_fn(f"exported {', '.join(str(p) for p in exported.values())}")
