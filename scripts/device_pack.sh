@@ -13,12 +13,12 @@
 # The device runs Python 3.12 on x86-64 Linux with torch, numpy, scipy, matplotlib, pandas,
 # tensorboard and onnx already installed. Left out: viser and its websockets/msgspec/zstandard (no
 # viewer there), newton's tests and examples, Warp's examples, tests and CPU compiler; added: pyvers
-# (tensordict needs it, the device image lacks it).
+# (tensordict needs it, the device image lacks it), MuJoCo and MuJoCo Warp for benchmarks/bench_peers.py.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 work=$(mktemp -d)
-DEVICE_PKGS=${DEVICE_PKGS:-"warp-lang==1.19.0 newton==1.8.0 newton-usd-schemas rsl-rl-lib==5.5.1 usd-core==26.11 \
-trimesh==5.2.5 tensordict pyvers GitPython gitdb smmap"}
+DEVICE_PKGS=${DEVICE_PKGS:-"warp-lang==1.20.1 newton==1.8.0 newton-usd-schemas rsl-rl-lib==6.1.0 usd-core==26.11 \
+trimesh==5.2.5 tensordict pyvers GitPython gitdb smmap mujoco-core==4.1.0 mujoco-warp==4.1.0 absl-py etils"}
 # shellcheck disable=SC2086  # DEVICE_PKGS is a list
 python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
   --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_17_x86_64 \
