@@ -128,9 +128,10 @@ def time_mjwarp(n: int, device: str, steps: int, repeat: int) -> float:
     import mujoco
     import mujoco_warp as mjw
     import warp as wp
-    from corl_warp.vehicle import REFERENCE_VEHICLE, load_vehicle, resolve_asset
+    from corl_warp.assets import REFERENCE_VEHICLE
+    from corl_warp.vehicle import load_vehicle
 
-    m = mujoco.MjModel.from_xml_string(mjcf(load_vehicle(resolve_asset(REFERENCE_VEHICLE))))
+    m = mujoco.MjModel.from_xml_string(mjcf(load_vehicle(REFERENCE_VEHICLE)))
     qpos, qvel = mujoco_qpos_qvel(random_states(np.random.default_rng(1), n))
     with wp.ScopedDevice(device):
         mm = mjw.put_model(m)
@@ -163,9 +164,10 @@ def time_mujoco_c(n: int, steps: int, repeat: int, threads: int) -> float:
     """MuJoCo C through its rollout module: ``threads`` MjData, one per thread."""
     import mujoco
     from mujoco import rollout
-    from corl_warp.vehicle import REFERENCE_VEHICLE, load_vehicle, resolve_asset
+    from corl_warp.assets import REFERENCE_VEHICLE
+    from corl_warp.vehicle import load_vehicle
 
-    m = mujoco.MjModel.from_xml_string(mjcf(load_vehicle(resolve_asset(REFERENCE_VEHICLE))))
+    m = mujoco.MjModel.from_xml_string(mjcf(load_vehicle(REFERENCE_VEHICLE)))
     datas = [mujoco.MjData(m) for _ in range(threads)]
     qpos, qvel = mujoco_qpos_qvel(random_states(np.random.default_rng(1), n))
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
