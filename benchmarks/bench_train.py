@@ -8,7 +8,11 @@ held-out episodes of the same model (the evaluation stream of ``corl-warp evalua
 ``--target``. The reported time to target counts training only (collection + update + setup),
 not the evaluations, which a user would not run that often.
 
-    python benchmarks/bench_train.py --device cuda:0 --envs 10000 --iterations 400
+    python benchmarks/bench_train.py --device cuda:0 --envs 10000 --iterations 400 --seeds 0 1 2
+
+With several ``--seeds`` the seeds run one after another (same settings, same machine) and the
+summary gives the median time to target and its spread (min, max) over the seeds; a seed that does
+not reach the target counts as not reached, and the median is reported only when most seeds reach it.
 """
 
 from __future__ import annotations
@@ -48,7 +52,7 @@ def main() -> None:
     ap.add_argument("--eval-from", type=int, default=0, help="first iteration to evaluate at")
     ap.add_argument("--episodes", type=int, default=1000)
     ap.add_argument("--target", type=float, default=0.9)
-    ap.add_argument("--seed", type=int, default=job.env.seed)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[job.env.seed], help="training seeds, run in turn")
     ap.add_argument("--sdm-mode", default="auto", choices=("auto", "mlp", "baked"),
                     help="auto: the fused MLP on CUDA, the baked grid on the CPU (as the main job)")
     ap.add_argument("--model", default=str(SDM_MODEL))
@@ -58,11 +62,51 @@ def main() -> None:
                          "e.g. std_anneal_start=0.3 or ppo.desired_kl=0.02")
     args = ap.parse_args()
 
-    import torch
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING
     setup_threads(args.device)
+    runs = []
+    for seed in args.seeds:
+        print(f"=== seed {seed}", flush=True)
+        runs.append(run_seed(args, job, sdm_model, seed))
+    summary = seed_summary([r["summary"] for r in runs], args.target)
+    if len(runs) > 1:
+        t = summary["time_to_target_s"]
+        spread = f"median {t['median']:.1f} s (min {t['min']:.1f}, max {t['max']:.1f})" if t["median"] is not None \
+            else "median not reached"
+        print(f"\n{len(runs)} seeds: {summary['seeds_reached']}/{len(runs)} reached {args.target:.0%}; "
+              f"time to target {spread}")
+    payload = {"env": environment(runs[0]["device"]), "settings": {**vars(args), "train_config": runs[0]["config"]},
+               "summary": summary, "seeds": [{k: r[k] for k in ("seed", "summary", "evaluations", "history")}
+                                             for r in runs]}
+    path = save(f"bench_train-{args.envs}", payload)
+    print(f"wrote {path}")
+
+
+def seed_summary(summaries: list[dict], target: float) -> dict:
+    """Median and spread over seeds of each run's summary figures."""
+    reached = [s for s in summaries if s["reached_target"]]
+    times = sorted(s["time_to_target_s"] for s in reached)
+    majority = len(reached) * 2 > len(summaries)
+
+    def spread(values):
+        values = sorted(values)
+        return {"median": statistics.median(values) if values else None,
+                "min": values[0] if values else None, "max": values[-1] if values else None}
+
+    out = {"seeds": len(summaries), "seeds_reached": len(reached), "target": target,
+           "time_to_target_s": spread(times) if majority else {"median": None, "min": None, "max": None},
+           "iterations_to_target": spread([s["iterations_to_target"] for s in reached])}
+    for key in ("collect_s_per_iteration_median", "update_s_per_iteration_median",
+                "env_steps_per_s_collection_median"):
+        out[key] = spread([s[key] for s in summaries])
+    return out
+
+
+def run_seed(args, job, sdm_model, seed: int) -> dict:
+    """One training run to the target at ``seed``: its summary, evaluations and per-iteration history."""
+    import warp as wp
     from corl_warp.model import load_model
     from corl_warp.train.config import apply_overrides
     from corl_warp.train.evaluate import EvalConfig, evaluate
@@ -75,7 +119,7 @@ def main() -> None:
         model = load_model(args.model)
         model = model.with_effect("sdm", **dict(model.effect("sdm").to_toml_values(), mode=args.sdm_mode))
     mode = model.effect("sdm").resolved_mode(wp.get_device(device)) if model.effect("sdm") else None
-    out = Path(args.out or tempfile.mkdtemp(prefix="bench_train_"))
+    out = Path(args.out) / f"seed{seed}" if args.out else Path(tempfile.mkdtemp(prefix="bench_train_"))
     evals: list[dict] = []
     clock = {"eval_s": 0.0, "t0": time.perf_counter(), "reached": None}
 
@@ -86,7 +130,7 @@ def main() -> None:
         t = time.perf_counter()
         policy = runner.alg.get_policy().as_jit().to(device).eval()
         rep = evaluate(EvalConfig(policy="<in memory>", model="<in memory>", episodes=args.episodes,
-                                  seed=args.seed, device=device), model=model, policy=policy)
+                                  seed=seed, device=device), model=model, policy=policy)
         runner.alg.train_mode()
         dt = time.perf_counter() - t
         train_s = t - clock["t0"] - clock["eval_s"]
@@ -103,7 +147,7 @@ def main() -> None:
 
     cfg = replace(job, model=str(args.model), iterations=args.iterations, out=str(out), device=device,
                   save_interval=max(50, args.iterations), export=False,
-                  env=replace(job.env, num_envs=args.envs, seed=args.seed))
+                  env=replace(job.env, num_envs=args.envs, seed=seed))
     cfg = apply_overrides(cfg, args.set)
     clock["t0"] = time.perf_counter()
     result = train(cfg, model=model, on_iteration=on_iteration)
@@ -127,11 +171,8 @@ def main() -> None:
     print(f"{args.envs:7d} {str(mode):>6s} {summary['collect_s_per_iteration_median']:12.4f} "
           f"{summary['update_s_per_iteration_median']:11.4f} {summary['env_steps_per_s_collection_median']:12.3e} "
           f"{itt:>9s} {ttt:>14s}")
-    payload = {"env": environment(device), "settings": {**vars(args), "train_config": asdict(cfg)},
-        "summary": summary, "evaluations": evals,
-        "history": [{k: r[k] for k in ("it", "collect_s", "learn_s", "success", "action_std")} for r in hist]}
-    path = save(f"bench_train-{args.envs}", payload)
-    print(f"wrote {path}")
+    return {"seed": seed, "device": device, "config": asdict(cfg), "summary": summary, "evaluations": evals,
+            "history": [{k: r[k] for k in ("it", "collect_s", "learn_s", "success", "action_std")} for r in hist]}
 
 
 if __name__ == "__main__":
