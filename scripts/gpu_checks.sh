@@ -3,7 +3,7 @@
 # under its own time limit; the logs and the benchmarks' JSON are written straight into OUTDIR/run-<time>/
 # (so a call stopped by its time limit, or a machine taken back, still returns what was printed).
 #   usage: scripts/gpu_checks.sh OUTDIR STAGE...
-#   stages: tests[:PYTEST_K] | step | peers | sdm | sdm-new (bf16 and held layer 1 only) | profile-sdm | ppo-host | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM[:SDM_MODE[:KEY=VALUE,...]]]]] | weights[:LIMIT_S]
+#   stages: tests[:PYTEST_K] | step | peers | concurrent | sdm | sdm-new (bf16 and held layer 1 only) | profile-sdm | ppo-host | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM[:SDM_MODE[:KEY=VALUE,...]]]]] | weights[:LIMIT_S]
 #   (weights: the reference SDM with the full default recipe, 200 epochs, resumable; the file is
 #   copied to OUTDIR/reference_sdm.pt when done)
 # Stage limits (s): tests 300 (170 cold before the bf16 test: kernel compilation), step 120 + 150, sdm 400 (each
@@ -35,6 +35,8 @@ for stage in "$@"; do
             --drag sdm_mlp --steps 5 --repeat 3 2>&1 | tee "$out/bench_step_mlp.log" ;;
     peers) timeout 420 "$PY" benchmarks/bench_peers.py --device cuda:0 --worlds 10000 100000 1000000 2>&1 \
             | tee "$out/bench_peers.log" ;;
+    concurrent) timeout 540 "$PY" benchmarks/bench_concurrent.py --device cuda:0 --jobs 1 2 4 8 --envs 10000 \
+            --iterations 100 2>&1 | tee "$out/bench_concurrent.log" ;;
     sdm) timeout 400 "$PY" benchmarks/bench_sdm.py --device cuda:0 --worlds 10000 100000 \
             --tiles 32,64,64,128,1 --tile-precisions fp32 tf32 2>&1 | tee "$out/bench_sdm.log" ;;
     sdm-new) timeout "${SDM_LIMIT:-250}" "$PY" benchmarks/bench_sdm.py --device cuda:0 --worlds 10000 100000 --precisions bf16 \
