@@ -198,7 +198,7 @@ def test_ned_frd_odometry_heading_north_east_pitched_up(tmp_path):
     bag = write_bag(tmp_path / "ned", {"/odom": ("nav_msgs/msg/Odometry", msgs),
                                        "/cmd": ("std_msgs/msg/Float64MultiArray", cmd_msgs)}, "mcap")
     res = import_rosbag(bag, odometry="/odom", commands="/cmd", world_frame="ned", body_frame="frd")
-    assert res.warnings == []
+    assert not any("frame" in w for w in res.warnings)  # the frame names agree with NED / FRD
     p, q, nu = states(res.log)
     # hand-computed, east-north-up world and forward-left-up body
     np.testing.assert_allclose(p, np.tile([20.0, 10.0, -5.0], (len(p), 1)), atol=1e-12)
@@ -233,6 +233,7 @@ def test_com_offset_moves_position_and_velocity_to_the_com(tmp_path):
     bag = write_bag(tmp_path / "com", {"/odom": ("nav_msgs/msg/Odometry", odom_series(t_odo, com_offset=r)),
                                        "/cmd": ("std_msgs/msg/Float64MultiArray", cmd_msgs)})
     res = import_rosbag(bag, odometry="/odom", commands="/cmd", com_offset=r)
+    assert any("held across" in w for w in res.warnings)  # one command at t = 0, held for 2 s
     p, _, nu = states(res.log)
     p_ref, _, nu_ref = truth(res.log["t"].to_numpy())
     np.testing.assert_allclose(p, p_ref, atol=1e-4)
@@ -283,6 +284,7 @@ def test_px4_actuator_motors_reversible_and_not(tmp_path):
     np.testing.assert_allclose(cmds[0], [0.5, -0.25, 0.0, 0.8], atol=1e-7)
     np.testing.assert_allclose(cmds[t >= 0.5 - 1e-9][0], [0.1, 0.2, -1.0, 0.0], atol=1e-7)
     # the vehicle's order differs from PX4's: thruster 0 is motor 3, thruster 2 is motor 1 reversed
+    assert res.log["t"].iloc[-1] == pytest.approx(1.0)  # held after the last command to the odometry's end
     mapped = import_rosbag(bag, odometry="/odom", commands="/fmu/out/actuator_motors", channel_map="3,0,-1,2",
                            thrusters=4)
     np.testing.assert_allclose(mapped.log[[f"cmd{k}" for k in range(4)]].to_numpy()[0], [0.8, 0.5, 0.25, 0.0],
@@ -418,7 +420,8 @@ def test_bad_messages_are_named(tmp_path):
         "/odom": ("nav_msgs/msg/Odometry", odo),
         "/m": ("px4_msgs/msg/ActuatorMotors", [(T0, _motors([0.2, 1.5] + [np.nan] * 10, 0b11))]),
         "/m2": ("px4_msgs/msg/ActuatorMotors", [(T0, _motors([0.2, 0.3] + [np.nan] * 10, 0b11))]),
-        "/a": ("std_msgs/msg/Float64MultiArray", [(T0, _array(STORE, [0.1, 0.2])), (T0 + 10**8, _array(STORE, [0.1]))])})
+        "/a": ("std_msgs/msg/Float64MultiArray",
+               [(T0, _array(STORE, [0.1, 0.2])), (T0 + 10**8, _array(STORE, [0.1]))])})
     with pytest.raises(InputError, match=r"topic '/m', message 1: control\[1\] = 1.5 is outside \[-1, 1\]"):
         import_rosbag(bag2, odometry="/odom", commands="/m")
     with pytest.raises(InputError, match=r"topic '/a', message 2: data has 1 values, message 1 has 2"):
@@ -483,3 +486,16 @@ def test_non_finite_odometry_and_out_of_range_arrays_are_named(tmp_path):
         import_rosbag(bag, odometry="/odom_unset", commands="/cmd", stamps="header")
     with pytest.raises(InputError, match=r"'/cmd', message 1: data\[1\] = -1.2 is not a command in \[-1, 1\]"):
         import_rosbag(bag, odometry="/odom_unset", commands="/cmd")
+
+
+def test_odometry_before_the_first_command_is_left_out(tmp_path):
+    t_odo = np.arange(0.0, 3.0 + 1e-9, 0.05)
+    cmd_msgs = [(T0 + 10**9, _array(STORE, [0.3])), (T0 + 2 * 10**9, _array(STORE, [-0.4]))]
+    bag = write_bag(tmp_path / "late", {"/odom": ("nav_msgs/msg/Odometry", odom_series(t_odo)),
+                                        "/cmd": ("std_msgs/msg/Float64MultiArray", cmd_msgs)})
+    res = import_rosbag(bag, odometry="/odom", commands="/cmd")
+    t = res.log["t"].to_numpy()
+    np.testing.assert_allclose([t[0], t[-1]], [0.0, 2.0], atol=1e-9)  # t = 0 at the first command
+    np.testing.assert_allclose(states(res.log)[0], truth(t + 1.0)[0], atol=1e-3)
+    np.testing.assert_array_equal(res.log["cmd0"].to_numpy(), np.where(t < 1.0 - 1e-9, 0.3, -0.4))
+    assert any("first 1 s precede the first command" in w for w in res.warnings)

@@ -27,7 +27,7 @@ import pandas as pd
 from ..errors import InputError
 from .logs import POSITION_COLUMNS, QUAT_NORM_TOL, QUATERNION_COLUMNS, VELOCITY_COLUMNS
 from .resample import Gap, find_gaps, grid_pieces, hold, interpolate_states
-from .ros_msgs import ARRAY_TYPES, COMMAND_TYPES, MAVROS_RC, ODOMETRY_TYPES, PX4_MOTORS, require_rosbags, typestore
+from .ros_msgs import COMMAND_TYPES, MAVROS_RC, ODOMETRY_TYPES, PX4_MOTORS, require_rosbags, typestore
 
 __all__ = ["WORLD_FRAMES", "BODY_FRAMES", "DEFAULT_RATE", "DEFAULT_MAX_GAP", "PWM_NEUTRAL", "PWM_RANGE",
            "RosbagImport", "import_rosbag", "convert_odometry", "read_mixer", "parse_channel_map"]
@@ -207,7 +207,7 @@ def _messages(reader, bag: Path, topic: str, conns: list) -> tuple[np.ndarray, l
         try:
             msgs.append(reader.deserialize(raw, conn.msgtype))
         except Exception as e:
-            raise InputError(f"{bag}: topic '{topic}', message {i + 1}: cannot be decoded as {conn.msgtype}: {e}") from e
+            raise InputError(f"{_where(bag, topic, i)}: cannot be decoded as {conn.msgtype}: {e}") from e
         stamps.append(t_ns)
     if not msgs:
         raise InputError(f"{bag}: topic '{topic}' has no messages")
@@ -318,8 +318,8 @@ def _source_values(bag, topic, msgtype, msgs, pwm_neutral, pwm_range, warnings) 
     return np.clip(values, -1.0, 1.0), int(sizes[0]), "the message size", "values"
 
 
-def _thruster_commands(bag, topic, msgtype, values, n_src, inferred, unit, *, thrusters, thrusters_given, mixer, mixer_name,
-                       channel_map, warnings) -> tuple[np.ndarray, int, str]:
+def _thruster_commands(bag, topic, msgtype, values, n_src, inferred, unit, *, thrusters, thrusters_given, mixer,
+                       mixer_name, channel_map, warnings) -> tuple[np.ndarray, int, str]:
     width = values.shape[1]
     if mixer is not None:
         M = np.asarray(mixer, dtype=np.float64)
@@ -442,15 +442,18 @@ def import_rosbag(bag: str | os.PathLike, *, odometry: str, commands: str, rate:
     if len(to) > 1 and step > max_gap:
         raise InputError(f"max_gap {max_gap:g} s is shorter than the odometry's median step {step:.3g} s "
                          f"('{odometry}'): every step would be a gap")
+    if -to[0] > 1.0 / rate:
+        warnings.append(f"odometry: the first {-to[0]:.3g} s precede the first command and are left out")
     gaps = [g for g in find_gaps(to, max_gap, "odometry") if g.end > 0]
+    tc_end = np.r_[tc, max(end, tc[-1])]  # the last command holds to the end: a gap too if long
     if max_command_gap is not None:
-        tc_end = np.r_[tc, max(end, tc[-1])]  # the last command holds to the end: a gap too if long
         gaps += [g for g in find_gaps(tc_end, max_command_gap, "commands") if g.end > 0 and g.start < end]
     else:
-        long = find_gaps(tc, max_gap, "commands")
+        long = find_gaps(tc_end, max_gap, "commands")
         if long:
-            warnings.append(f"commands: {len(long)} steps longer than {max_gap:g} s (the longest "
-                            f"{max(g.length for g in long):.3g} s), held across (--max-command-gap splits there)")
+            warnings.append(f"commands: {len(long)} step{'s' if len(long) > 1 else ''} longer than {max_gap:g} s "
+                            f"(the longest {max(g.length for g in long):.3g} s), held across "
+                            "(--max-command-gap splits there)")
     gaps.sort(key=lambda g: g.start)
     pieces, dropped = grid_pieces(0.0, end, rate, gaps)
     if not pieces:
