@@ -405,6 +405,8 @@ def test_other_bad_input(rc_bag, tmp_path):
         import_rosbag(tmp_path / "empty", odometry="/odom", commands="/cmd")
     with pytest.raises(InputError, match="shorter than the odometry's median step"):
         import_rosbag(rc_bag, odometry="/odom", commands="/cmd", max_gap=0.01)
+    with pytest.raises(InputError, match="a mixer or a channel map, not both"):
+        import_rosbag(rc_bag, odometry="/odom", commands="/cmd", mixer=np.eye(6), channel_map="0,1,2,3,4,5")
     with pytest.raises(InputError, match="world frame must be one of enu, ned"):
         import_rosbag(rc_bag, odometry="/odom", commands="/cmd", world_frame="nwu")
 

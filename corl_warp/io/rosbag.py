@@ -401,6 +401,8 @@ def import_rosbag(bag: str | os.PathLike, *, odometry: str, commands: str, rate:
         raise InputError(f"PWM range must be a positive number of microseconds, got {pwm_range}")
     if thrusters is not None and int(thrusters) < 1:
         raise InputError(f"the thruster count must be at least 1, got {thrusters}")
+    if mixer is not None and channel_map is not None:
+        raise InputError("give a mixer or a channel map, not both")
     mixer_name = "(matrix)"
     if isinstance(mixer, (str, os.PathLike)):
         mixer_name = str(mixer)
@@ -419,10 +421,13 @@ def import_rosbag(bag: str | os.PathLike, *, odometry: str, commands: str, rate:
         reader.close()
 
     t_odo, pos, quat, lin, ang, frames = _odometry(bag, odometry, t_bag, odo_msgs, stamps, warnings)
+    if len(t_odo) < 2:
+        raise InputError(f"{bag}: topic '{odometry}' has {len(t_odo)} distinct time stamp; at least two are needed")
     _frame_hints(frames, world_frame, body_frame, warnings)
     pos, quat, vel = convert_odometry(pos, quat, lin, ang, world_frame=world_frame, body_frame=body_frame,
                                       twist_frame=twist_frame, com_offset=com_offset)
-    values, n_src, inferred, unit = _source_values(bag, commands, cmd_type, cmd_msgs, pwm_neutral, pwm_range, warnings)
+    values, n_src, inferred, unit = _source_values(bag, commands, cmd_type, cmd_msgs, pwm_neutral, pwm_range,
+                                                   warnings)
     cmds, n_thr, n_from = _thruster_commands(bag, commands, cmd_type, values, n_src, inferred, unit,
                                              thrusters=None if thrusters is None else int(thrusters),
                                              thrusters_given=thrusters_from, mixer=mixer, mixer_name=mixer_name,
@@ -438,8 +443,8 @@ def import_rosbag(bag: str | os.PathLike, *, odometry: str, commands: str, rate:
         raise InputError(f"{bag}: the commands on '{commands}' start {(t_cmd[0] - t_odo[-1]) * 1e-9:.3f} s after "
                          f"the last odometry message on '{odometry}': no time with both"
                          + "".join(f"; {w}" for w in warnings if "clocks" in w))
-    step = float(np.median(np.diff(to))) if len(to) > 1 else np.inf
-    if len(to) > 1 and step > max_gap:
+    step = float(np.median(np.diff(to)))
+    if step > max_gap:
         raise InputError(f"max_gap {max_gap:g} s is shorter than the odometry's median step {step:.3g} s "
                          f"('{odometry}'): every step would be a gap")
     if -to[0] > 1.0 / rate:
