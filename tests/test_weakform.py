@@ -19,9 +19,10 @@ from scipy.integrate import quad
 import reference as ref
 from corl_warp import Simulator, model_from_effects
 from corl_warp.simulator import identity_states
+from corl_warp.effects.fitting import Motion
 from corl_warp.sysid.lag import lag_states, lag_within
-from corl_warp.sysid.regressors import (FIT_SPECS, LINEAR_EFFECTS, NONLINEAR_EFFECTS, Motion, effect_regressors,
-                                        motion_at, param_array)
+from corl_warp.sysid.regressors import (FIT_SPECS, LINEAR_EFFECTS, NONLINEAR_EFFECTS, effect_regressors, motion_at,
+                                        param_array)
 from corl_warp.rotations import quat_to_matrix
 from corl_warp.sysid.replay import Trial
 from corl_warp.sysid.weakform import (GL_NODES, GL_POINTS, GL_WEIGHTS, WeakForm, node_weights, product_weights,

@@ -26,9 +26,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from ..effects.fitting import Motion
 from ..errors import InputError
 from ..io.tables import VELOCITY_COLUMNS, WRENCH_COLUMNS
-from ..sysid.regressors import FIT_SPECS, Motion, effect_regressors, param_array, param_labels
+from ..sysid.regressors import FIT_SPECS, effect_regressors, param_array, param_labels
 from ..sysid.replay import AXES, WRENCH_AXES
 from .candidates import NUISANCE, Group
 from .defaults import FOLDS, PERMUTATIONS

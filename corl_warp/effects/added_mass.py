@@ -9,12 +9,14 @@ moment), which :meth:`Simulator.hydro_wrench` adds to a wrench table.
 
 from __future__ import annotations
 
+import numpy as np
 import warp as wp
 
 from .base import Effect, Param, register
+from .fitting import FitSpec, Motion
 from .frames import relative_twist
 
-__all__ = ["AddedMass", "added_mass_coriolis", "eval_added_mass_load"]
+__all__ = ["AddedMass", "added_mass_coriolis", "eval_added_mass_load", "added_mass_regressors"]
 
 
 @wp.func
@@ -55,6 +57,23 @@ def eval_added_mass_load(state, params, body_f: wp.array) -> None:
               device=body_f.device)
 
 
+def added_mass_regressors(param: str, m: Motion) -> np.ndarray:
+    """(n, 6, 6) C_A(e_m) nu_r per unit added mass m_a,m [kg, kg m^2] on axis m (the Coriolis part;
+    the inertia part e_m nu_dot,m is the weak form's, :meth:`~corl_warp.sysid.weakform.WeakForm.linear_columns`)."""
+    n = len(m.nu)
+    vr, w = m.nu_r[:, :3], m.nu[:, 3:]
+    out = np.zeros((n, 6, 6))
+    for k in range(3):
+        a = np.zeros((n, 3))
+        a[:, k] = vr[:, k]
+        out[:, k, :3] = np.cross(w, a)
+        out[:, k, 3:] = np.cross(vr, a)
+        b = np.zeros((n, 3))
+        b[:, k] = w[:, k]
+        out[:, k + 3, 3:] = np.cross(w, b)
+    return out
+
+
 @register
 class AddedMass(Effect):
     """M_A = diag(m_a), folded into the equations of motion (see module docstring)."""
@@ -62,9 +81,7 @@ class AddedMass(Effect):
     name = "added_mass"
     role = "config"
     params = (Param("m_a", (6,), "kg, kg m^2", "diagonal added mass", lo=0.0),)
-
-    def defaults(self, vehicle):
-        return {"m_a": [0.0] * 6}
+    fit = FitSpec(("m_a",), default=0.0, scale=0.1, regressor=added_mass_regressors, enters="inertia")
 
     def bind(self, sim):
         super().bind(sim)

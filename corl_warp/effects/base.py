@@ -28,6 +28,7 @@ from ..errors import InputError
 if TYPE_CHECKING:  # pragma: no cover
     from ..simulator import Simulator
     from ..vehicle import Vehicle
+    from .fitting import FitSpec
     from .params import HydroParams
 
 __all__ = ["Param", "Effect", "EFFECTS", "register", "make_effect", "WATER_PARAMS"]
@@ -69,13 +70,16 @@ def register(cls: type["Effect"]) -> type["Effect"]:
 
 
 class Effect:
-    """Base class. Subclasses set ``name``, ``role``, ``params`` and implement ``defaults``/``bind``/``apply``."""
+    """Base class. Subclasses set ``name``, ``role``, ``params`` (and ``fit`` when fittable) and implement
+    ``defaults``/``bind``/``apply``."""
 
     name: ClassVar[str]
     role: ClassVar[str]
     params: ClassVar[tuple[Param, ...]] = ()
     #: groups of parameters of which exactly one may be given (e.g. d | d_pos + d_neg)
     alternatives: ClassVar[tuple[tuple[str, ...], ...]] = ()
+    #: how the effect is fitted (:class:`~corl_warp.effects.fitting.FitSpec`), None: not fittable
+    fit: ClassVar["FitSpec | None"] = None
     #: the simulator this effect is bound to (set by :meth:`bind`), None before
     sim: "Simulator | None" = None
 
@@ -109,8 +113,13 @@ class Effect:
         raise KeyError(name)
 
     def defaults(self, vehicle: "Vehicle") -> dict:
-        """Values of parameters not given: the vehicle's own figures, or a neutral value."""
-        return {}
+        """Values of parameters not given: the vehicle's own figures, or a neutral value. Here: the
+        neutral value of a fittable effect (:attr:`FitSpec.default
+        <corl_warp.effects.fitting.FitSpec.default>`, where the effect adds nothing), else none."""
+        if self.fit is None:
+            return {}
+        keys = dict.fromkeys(self.fit.value_key(p) for p in self.fit.params)
+        return {k: np.full(self.param(k).shape, self.fit.default) for k in keys}
 
     def _resolve_alternatives(self, given: dict) -> dict:
         return given

@@ -8,9 +8,10 @@ import warp as wp
 from .arrays import vec3_rows
 from .base import Effect, Param, register
 from .buoyancy import buoyancy_wrench
+from .fitting import FitSpec, Motion
 from .frames import add_body_wrench, world_up_in_body
 
-__all__ = ["CobOffset", "eval_cob_offset"]
+__all__ = ["CobOffset", "eval_cob_offset", "cob_offset_regressors"]
 
 
 @wp.kernel
@@ -36,6 +37,16 @@ def eval_cob_offset(state, delta_r: wp.array, lift: float, body_f: wp.array) -> 
               device=body_f.device)
 
 
+def cob_offset_regressors(param: str, m: Motion) -> np.ndarray:
+    """(n, 3, 6) body wrench per unit delta_r_k [m]: the moment e_k x R^T (0, 0, rho g V)."""
+    v = m.vehicle
+    up = v.water_density * v.gravity * v.volume * m.R[:, 2, :]
+    out = np.zeros((len(m.R), 3, 6))
+    for k in range(3):
+        out[:, k, 3:] = np.cross(np.eye(3)[k], up)
+    return out
+
+
 @register
 class CobOffset(Effect):
     """Moment delta_r x R^T (0, 0, rho g V): the COB is not where the model says."""
@@ -43,9 +54,7 @@ class CobOffset(Effect):
     name = "cob_offset"
     role = "hydrostatic"
     params = (Param("delta_r", (3,), "m", "COB displacement, body frame"),)
-
-    def defaults(self, vehicle):
-        return {"delta_r": np.zeros(3)}
+    fit = FitSpec(("delta_r",), default=0.0, scale=0.005, regressor=cob_offset_regressors)
 
     def bind(self, sim):
         super().bind(sim)

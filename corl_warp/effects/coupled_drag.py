@@ -9,9 +9,10 @@ import warp as wp
 
 from .arrays import matrix_rows
 from .base import Effect, Param, register
+from .fitting import FitSpec, Motion
 from .frames import add_body_wrench, relative_twist
 
-__all__ = ["CoupledDrag", "COUPLED_PAIRS", "eval_coupled_drag"]
+__all__ = ["CoupledDrag", "COUPLED_PAIRS", "eval_coupled_drag", "coupled_drag_regressors"]
 
 COUPLED_PAIRS = [(i, j) for i in range(6) for j in range(i, 6)]
 
@@ -57,6 +58,16 @@ def eval_coupled_drag(state, params, C: wp.array, body_f: wp.array) -> None:
               outputs=[body_f], device=body_f.device)
 
 
+def coupled_drag_regressors(param: str, m: Motion) -> np.ndarray:
+    """(n, 126, 6) body wrench per unit C[k, p] (index k * 21 + p): -phi_p(nu_r) on axis k."""
+    n = len(m.nu_r)
+    phi = np.stack([m.nu_r[:, i] * m.nu_r[:, j] for i, j in COUPLED_PAIRS], axis=1)  # (n, 21)
+    out = np.zeros((n, 6, 21, 6))
+    for k in range(6):
+        out[:, k, :, k] = -phi
+    return out.reshape(n, 126, 6)
+
+
 @register
 class CoupledDrag(Effect):
     """tau = -C phi(nu_r): 6 x 21 coefficients on the pairwise velocity products."""
@@ -64,9 +75,7 @@ class CoupledDrag(Effect):
     name = "coupled_drag"
     role = "hydrodynamic"
     params = (Param("C", (6, 21), "SI", "coefficients on phi = (nu_i nu_j, i <= j)"),)
-
-    def defaults(self, vehicle):
-        return {"C": np.zeros((6, 21))}
+    fit = FitSpec(("C",), default=0.0, scale=1.0, regressor=coupled_drag_regressors)
 
     def bind(self, sim):
         super().bind(sim)

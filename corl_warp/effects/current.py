@@ -7,6 +7,7 @@ writes v_c into :class:`~corl_warp.effects.params.HydroParams`, which those kern
 from __future__ import annotations
 
 from .base import Effect, Param, register
+from .fitting import FitSpec
 
 __all__ = ["Current"]
 
@@ -18,9 +19,7 @@ class Current(Effect):
     name = "current"
     role = "config"
     params = (Param("v_c", (3,), "m/s", "current velocity, world frame"),)
-
-    def defaults(self, vehicle):
-        return {"v_c": [0.0, 0.0, 0.0]}
+    fit = FitSpec(("v_c",), default=0.0, scale=0.05)  # nonlinear: it shifts nu_r inside drag and C_A
 
     def bind(self, sim):
         super().bind(sim)

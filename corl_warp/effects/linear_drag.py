@@ -9,9 +9,10 @@ import warp as wp
 from ..errors import InputError
 from .arrays import matrix_rows
 from .base import Effect, Param, register
+from .fitting import FitSpec, Motion
 from .frames import add_body_wrench, relative_twist
 
-__all__ = ["LinearDrag", "eval_linear_drag"]
+__all__ = ["LinearDrag", "eval_linear_drag", "linear_drag_regressors"]
 
 
 @wp.kernel
@@ -48,6 +49,14 @@ def eval_linear_drag(state, params, d_pos: wp.array, d_neg: wp.array, body_f: wp
                                                                  d_pos, d_neg], outputs=[body_f], device=body_f.device)
 
 
+def linear_drag_regressors(param: str, m: Motion) -> np.ndarray:
+    """(n, 6, 6) body wrench per unit d_i (``d``), d_pos,i or d_neg,i: -nu_r,i on axis i, where it applies."""
+    sel = {"d": np.ones_like(m.nu_r), "d_pos": m.nu_r > 0, "d_neg": m.nu_r <= 0}[param]
+    out = np.zeros((len(m.nu_r), 6, 6))
+    out[:, np.arange(6), np.arange(6)] = -m.nu_r * sel
+    return out
+
+
 @register
 class LinearDrag(Effect):
     """tau_i = -d_i nu_r,i; give ``d`` (both directions) or ``d_pos`` and ``d_neg``."""
@@ -59,6 +68,8 @@ class LinearDrag(Effect):
         Param("d_pos", (6,), "N s/m, N m s/rad", "linear drag per axis for nu_r,i > 0", lo=0.0),
         Param("d_neg", (6,), "N s/m, N m s/rad", "linear drag per axis for nu_r,i <= 0", lo=0.0),
     )
+    fit = FitSpec(("d", "d_pos", "d_neg"), default=0.0, scale=1.0, regressor=linear_drag_regressors,
+                  stored_as={"d": "d_pos"})
 
     def _resolve_alternatives(self, given):
         if "d" in given and ("d_pos" in given or "d_neg" in given):
@@ -69,9 +80,6 @@ class LinearDrag(Effect):
             given = dict(given)
             given["d_pos"] = given["d_neg"] = self._validate(self.param("d"), given.pop("d"))
         return given
-
-    def defaults(self, vehicle):
-        return {"d_pos": np.zeros(6), "d_neg": np.zeros(6)}
 
     def to_toml_values(self):
         out = super().to_toml_values()

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import numpy as np
 import warp as wp
 
 from .arrays import float_rows
 from .base import Effect, Param, register
 from .buoyancy import buoyancy_wrench
+from .fitting import FitSpec, Motion
 from .frames import add_body_wrench, world_up_in_body
 
-__all__ = ["NetBuoyancy", "eval_net_buoyancy"]
+__all__ = ["NetBuoyancy", "eval_net_buoyancy", "net_buoyancy_regressors"]
 
 
 @wp.kernel
@@ -33,6 +35,13 @@ def eval_net_buoyancy(state, delta_b: wp.array, body_f: wp.array) -> None:
               device=body_f.device)
 
 
+def net_buoyancy_regressors(param: str, m: Motion) -> np.ndarray:
+    """(n, 1, 6) body wrench per unit delta_B [N]: the force R^T e_z (world up in the body frame)."""
+    out = np.zeros((len(m.R), 1, 6))
+    out[:, 0, :3] = m.R[:, 2, :]  # R^T e_z is the third row of R
+    return out
+
+
 @register
 class NetBuoyancy(Effect):
     """f = R^T (0, 0, delta_B) at the COM: the vehicle is not exactly neutral."""
@@ -40,9 +49,7 @@ class NetBuoyancy(Effect):
     name = "net_buoyancy"
     role = "hydrostatic"
     params = (Param("delta_B", (), "N", "net upward force (buoyancy minus weight) not in the model"),)
-
-    def defaults(self, vehicle):
-        return {"delta_B": 0.0}
+    fit = FitSpec(("delta_B",), default=0.0, scale=1.0, regressor=net_buoyancy_regressors)
 
     def bind(self, sim):
         super().bind(sim)

@@ -7,9 +7,10 @@ import warp as wp
 
 from .arrays import matrix_rows
 from .base import Effect, Param, register
+from .fitting import FitSpec, Motion
 from .frames import add_body_wrench, relative_twist
 
-__all__ = ["QuadraticDrag", "eval_quadratic_drag"]
+__all__ = ["QuadraticDrag", "eval_quadratic_drag", "quadratic_drag_regressors"]
 
 
 @wp.kernel
@@ -42,6 +43,13 @@ def eval_quadratic_drag(state, params, c: wp.array, body_f: wp.array) -> None:
               outputs=[body_f], device=body_f.device)
 
 
+def quadratic_drag_regressors(param: str, m: Motion) -> np.ndarray:
+    """(n, 6, 6) body wrench per unit c_i: -|nu_r,i| nu_r,i on axis i."""
+    out = np.zeros((len(m.nu_r), 6, 6))
+    out[:, np.arange(6), np.arange(6)] = -np.abs(m.nu_r) * m.nu_r
+    return out
+
+
 @register
 class QuadraticDrag(Effect):
     """tau_i = -c_i |nu_r,i| nu_r,i."""
@@ -49,9 +57,7 @@ class QuadraticDrag(Effect):
     name = "quadratic_drag"
     role = "hydrodynamic"
     params = (Param("c", (6,), "N s^2/m^2, N m s^2/rad^2", "quadratic drag per axis", lo=0.0),)
-
-    def defaults(self, vehicle):
-        return {"c": np.zeros(6)}
+    fit = FitSpec(("c",), default=0.0, scale=1.0, regressor=quadratic_drag_regressors)
 
     def bind(self, sim):
         super().bind(sim)

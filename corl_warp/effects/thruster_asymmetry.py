@@ -6,9 +6,20 @@ The thruster kernel (:mod:`corl_warp.simulator.thrusters`) reads k_rev from
 
 from __future__ import annotations
 
-from .base import Effect, Param, register
+import numpy as np
 
-__all__ = ["ThrusterAsymmetry"]
+from ..thrust import thrust_curve
+from .base import Effect, Param, register
+from .fitting import FitSpec, Motion
+
+__all__ = ["ThrusterAsymmetry", "thruster_asymmetry_regressors"]
+
+
+def thruster_asymmetry_regressors(param: str, m: Motion) -> np.ndarray:
+    """(n, 1, T) thrust [N] of each thruster per unit k_rev at the row's command: the nominal
+    reverse curve where the command is negative, else 0 (held over the row's interval). The thrust
+    is linear in k_rev because the lag is a linear filter of its target."""
+    return np.where(m.cmd < 0, thrust_curve(m.vehicle, m.cmd, 1.0), 0.0)[:, None, :]
 
 
 @register
@@ -18,9 +29,7 @@ class ThrusterAsymmetry(Effect):
     name = "thruster_asymmetry"
     role = "config"
     params = (Param("k_rev", (), "-", "reverse-thrust factor", lo=0.0),)
-
-    def defaults(self, vehicle):
-        return {"k_rev": 1.0}
+    fit = FitSpec(("k_rev",), default=1.0, scale=0.5, regressor=thruster_asymmetry_regressors, enters="thrust")
 
     def bind(self, sim):
         super().bind(sim)

@@ -8,6 +8,7 @@ T' = (T_cmd - T) / tau_lag, integrated exactly over each substep by the thruster
 from __future__ import annotations
 
 from .base import Effect, Param, register
+from .fitting import FitSpec
 
 __all__ = ["ThrusterLag"]
 
@@ -19,9 +20,7 @@ class ThrusterLag(Effect):
     name = "thruster_lag"
     role = "config"
     params = (Param("tau_lag", (), "s", "thrust time constant", lo=0.0),)
-
-    def defaults(self, vehicle):
-        return {"tau_lag": 0.0}
+    fit = FitSpec(("tau_lag",), default=0.0, scale=0.05)  # nonlinear: inside the lag's exponential
 
     def bind(self, sim):
         super().bind(sim)

@@ -40,12 +40,13 @@ from typing import Sequence
 import numpy as np
 import scipy.sparse as sp
 
+from ..effects.fitting import Motion
 from ..errors import InputError
-from .defaults import WINDOW
-from .lag import lag_states, lag_within
-from .regressors import FIT_SPECS, Motion, motion_at, param_array
 from ..rotations import quat_to_matrix
 from ..thrust import thrust_curve
+from .defaults import WINDOW
+from .lag import lag_states, lag_within
+from .regressors import FIT_SPECS, motion_at, param_array
 from .replay import Trial, coriolis_terms, mass_matrix, model_wrench_at
 
 __all__ = ["GL_POINTS", "GL_NODES", "GL_WEIGHTS", "WRENCH_BATCH", "window_function", "weak_windows", "node_weights",
@@ -254,7 +255,7 @@ class WeakForm:
         return model_wrench_at(sim, states, None, weight=weight, roles=roles)
 
     def motion(self, model, states: np.ndarray | None = None) -> Motion:
-        """The regressors' :class:`~corl_warp.sysid.regressors.Motion` at ``states`` (default: the
+        """The regressors' :class:`~corl_warp.effects.fitting.Motion` at ``states`` (default: the
         measured ones) under ``model``'s current, with the logged commands."""
         states = self.states if states is None else states
         return motion_at(model, states, self.cmd, self.R if states is self.states else None)
