@@ -12,13 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .assets import REFERENCE_VEHICLE, locate, resolve_asset
+from .assets import locate
 from .errors import InputError
 from .rotations import quat_to_matrix
 
-# REFERENCE_VEHICLE and resolve_asset live in corl_warp.assets; they are named here too because a
-# vehicle is where a user looks for them.
-__all__ = ["Vehicle", "load_vehicle", "resolve_asset", "REFERENCE_VEHICLE"]
+__all__ = ["Vehicle", "load_vehicle"]
 
 
 @dataclass(frozen=True, repr=False)

@@ -52,7 +52,7 @@ import time
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from corl_warp.assets import SDM_MODEL as DEFAULT_MODEL  # buoyancy + the reference SDM, shipped in the package
+from corl_warp.assets import SDM_MODEL  # buoyancy + the reference SDM, shipped in the package
 from corl_warp.train.config import TrainConfig
 from corl_warp.train.evaluate import EvalConfig
 
@@ -98,7 +98,7 @@ def main(argv=None) -> int:
     ap.add_argument("--envs", type=int, default=main_job.env.num_envs, help="parallel worlds")
     ap.add_argument("--seed", type=int, default=main_job.env.seed, help="seed of training (and of the evaluation stream)")
     ap.add_argument("--episodes", type=int, default=EvalConfig.episodes, help="held-out evaluation episodes")
-    ap.add_argument("--model", default=str(DEFAULT_MODEL), help="model file to train on (default: the SDM model)")
+    ap.add_argument("--model", default=str(SDM_MODEL), help="model file to train on (default: the SDM model)")
     ap.add_argument("--device", default="cpu", help="cpu | cuda | cuda:<k>")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (1: deterministic, best on small VMs)")
     args = ap.parse_args(argv)

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-from corl_warp.assets import HULL_DRAG_MODEL, REFERENCE_SDM as SDM_WEIGHTS
+from corl_warp.assets import HULL_DRAG_MODEL, REFERENCE_SDM
 
 
 def _run(args: list[str], timeout: float = 600) -> subprocess.CompletedProcess:
@@ -24,7 +24,7 @@ def test_train_sdm_tiny(tmp_path):
     out = tmp_path / "run"
     args = [str(REPO / "examples" / "train_sdm.py"), "--out", str(out), "--iterations", "2", "--envs", "64",
             "--episodes", "4", "--seed", "3"]
-    if not SDM_WEIGHTS.is_file():  # the SDM weights are made by scripts/make_reference_data.sh
+    if not REFERENCE_SDM.is_file():  # the SDM weights are made by scripts/make_reference_data.sh
         args += ["--model", str(HULL_DRAG_MODEL)]
     p = _run(args)
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
@@ -40,7 +40,7 @@ def test_train_sdm_tiny(tmp_path):
     for where in (out / "policy.pt", out / "model.toml", out / "eval.json"):
         assert str(where) in p.stdout
     assert "success rate" in p.stdout
-    if SDM_WEIGHTS.is_file():  # on the CPU the SDM runs baked, and the example says so
+    if REFERENCE_SDM.is_file():  # on the CPU the SDM runs baked, and the example says so
         assert 'mode = "baked"' in (out / "model.toml").read_text()
         assert "a faster evaluation of the same SDM" in p.stdout
 
@@ -61,7 +61,7 @@ def test_train_sdm_deterministic(tmp_path):
         out = tmp_path / f"run{k}"
         args = [str(REPO / "examples" / "train_sdm.py"), "--out", str(out), "--iterations", "3", "--envs", "64",
                 "--episodes", "8", "--seed", "5"]
-        if not SDM_WEIGHTS.is_file():
+        if not REFERENCE_SDM.is_file():
             args += ["--model", str(HULL_DRAG_MODEL)]
         p = _run(args)
         assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]

@@ -50,13 +50,13 @@ def test_sdm_paths_equal_torch_forward(sdm_file, rng, mode):
 
 def test_held_layer1_variant_equals_torch_forward(sdm_file, rng):
     """The fused kernel that holds layer 1 in shared memory (a CUDA tuning option) computes the same."""
-    from corl_warp.effects import sdm_mlp as sdm_kernels
+    from corl_warp.effects import sdm_mlp
 
     nu = in_range_velocities(rng, 40)
     m = model_from_effects([("sdm", {"weights": str(sdm_file), "mode": "mlp"})])
-    m.effect("sdm").set_launch(dataclasses.replace(sdm_kernels.SDMLaunch.default("cpu"), hold_layer1=True))
+    m.effect("sdm").set_launch(dataclasses.replace(sdm_mlp.SDMLaunch.default("cpu"), hold_layer1=True))
     sim = Simulator(m, num_worlds=40, device="cpu", check_every=0)
-    assert m.effect("sdm")._kernel is sdm_kernels.make_mlp_tile_kernel(64, 64, 16, 64, 64, "fp32", True)
+    assert m.effect("sdm")._kernel is sdm_mlp.make_mlp_tile_kernel(64, 64, 16, 64, 64, "fp32", True)
     got = sim.hydro_wrench(nu)
     want = torch_reference(sdm_file, nu)
     assert np.abs(got - want).max() <= SDM_TOL * np.abs(want).max()

@@ -274,13 +274,13 @@ def test_cli_train(tmp_path, capsys):
 def test_outputs_zero_by_symmetry_are_not_blown_up_to_unit_variance():
     """A pure rotation of a centrally symmetric hull has zero net force: only round-off, which the
     output normalisation must not scale up to unit variance (it would dominate the loss)."""
-    from corl_warp.sdm.train import OUTPUT_STD_FLOOR, _output_std
+    from corl_warp.sdm.train import OUTPUT_STD_FLOOR, output_std
 
     rng = np.random.default_rng(0)
     y = np.zeros((1000, 6))
     y[:, :3] = rng.normal(scale=1e-6, size=(1000, 3))  # round-off forces [N]
     y[:, 3:] = rng.normal(scale=[0.5, 1.0, 2.0], size=(1000, 3))  # moments [N m]
-    s = _output_std(y)
+    s = output_std(y)
     np.testing.assert_allclose(s[3:], y[:, 3:].std(axis=0))  # real outputs keep their scale
     assert np.all(s[:3] >= OUTPUT_STD_FLOOR * 2.0 * 0.9)
     assert np.all((y[:, :3] / s[:3]).var(axis=0) < 1e-3)  # round-off no longer weighs in the loss
@@ -289,11 +289,11 @@ def test_outputs_zero_by_symmetry_are_not_blown_up_to_unit_variance():
 def test_padded_batches_equal_a_plain_minibatch_loop():
     """The trainer's fixed-size steps (a short last batch padded with a weight-0 row, so the step can be a
     CUDA graph) give the same epoch as the textbook loop: mse_loss over slices of the permutation."""
-    from corl_warp.sdm.train import _NetData, _Stepper
+    from corl_warp.sdm.train import BatchStepper, NetData
 
     lin, _ = tables(203, 10, seed=5)  # 203 rows -> 162 train rows: batches of 32 end with a batch of 2
     cfg = small_cfg()
-    d = _NetData("lin", lin, {"sha256": "-"}, cfg, torch.device("cpu"), "test")
+    d = NetData("lin", lin, {"sha256": "-"}, cfg, torch.device("cpu"), "test")
     x, y = d.t["train"]
     assert len(x) % cfg.batch_linear != 0
 
@@ -318,7 +318,7 @@ def test_padded_batches_equal_a_plain_minibatch_loop():
         ref_losses.append(tot / len(x))
 
     model, opt = fresh()
-    stepper = _Stepper(model, opt, d, cuda_graph=True)  # no graph on the CPU
+    stepper = BatchStepper(model, opt, d, cuda_graph=True)  # no graph on the CPU
     losses = [stepper.epoch(p) for p in perms]
     np.testing.assert_allclose(losses, ref_losses, rtol=1e-5)
     for a, b in zip(model.lin_net.parameters(), ref_model.lin_net.parameters()):

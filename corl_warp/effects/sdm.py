@@ -104,9 +104,9 @@ class SDM(Effect):
         self.launch = launch
         if "weights" not in self.values:
             raise InputError(f"{self.where}: parameter 'weights' (path of the SDM file) is required")
+        from ..assets import resolve_asset
         from ..sdm.file import vehicle_identity
         from ..sdm.weights import load_folded
-        from ..vehicle import resolve_asset
 
         path = resolve_asset(self.values["weights"])
         self.folded, self.torch_model = load_folded(path, expect_vehicle=vehicle_identity(vehicle))

@@ -32,9 +32,10 @@ from ..io.tables import (ANGULAR_VELOCITY_COLUMNS, KIND_ZERO_TOL, LINEAR_VELOCIT
 from .file import save_sdm
 from .model import INPUTS, NETS, OUTPUTS, SurrogateDragModel
 
-__all__ = ["SDMTrainConfig", "SDMTrainResult", "train_sdm", "select_rows", "checkpoint_path"]
+__all__ = ["SDMTrainConfig", "SDMTrainResult", "train_sdm", "select_rows", "checkpoint_path", "output_std", "NetData",
+           "BatchStepper"]
 
-OUTPUT_STD_FLOOR = 1e-3  # [-] relative to the largest output scale, see _output_std
+OUTPUT_STD_FLOOR = 1e-3  # [-] relative to the largest output scale, see output_std
 STD_FLOOR = 1e-8  # a column whose std is below this is not scaled (std set to 1): constant outputs
 _CKPT_VERSION = 1
 # Fields that do not change the result: a checkpoint made with other values is still valid.
@@ -134,7 +135,7 @@ def _std(x: np.ndarray) -> np.ndarray:
     return np.where(s > STD_FLOOR, s, 1.0)
 
 
-def _output_std(y: np.ndarray) -> np.ndarray:
+def output_std(y: np.ndarray) -> np.ndarray:
     """Output scales [N, N m], floored at OUTPUT_STD_FLOOR of the largest: an output that is zero
     by symmetry (e.g. the net force of a pure rotation of a centrally symmetric hull) holds only
     round-off, which must not be blown up to unit variance and dominate the loss."""
@@ -142,7 +143,7 @@ def _output_std(y: np.ndarray) -> np.ndarray:
     return np.maximum(s, OUTPUT_STD_FLOOR * s.max())
 
 
-class _NetData:
+class NetData:
     """One net's rows, split, normalisation and optimiser."""
 
     def __init__(self, net: str, df: pd.DataFrame, info: dict, cfg: SDMTrainConfig, device: torch.device,
@@ -158,7 +159,7 @@ class _NetData:
         self.split = _split(len(self.x), cfg, net, where)
         tr = self.split["train"]
         self.norm = {"in_mean": self.x[tr].mean(axis=0), "in_std": _std(self.x[tr]),
-                     "out_mean": self.y[tr].mean(axis=0), "out_std": _output_std(self.y[tr])}
+                     "out_mean": self.y[tr].mean(axis=0), "out_std": output_std(self.y[tr])}
         self.range = {"min": self.x[tr].min(axis=0).tolist(), "max": self.x[tr].max(axis=0).tolist()}
         self.info = {**info, "rows": int(len(self.x)), "rows_in_table": int(len(df)),
                      **{f"rows_{k}": int(len(v)) for k, v in self.split.items()}}
@@ -181,7 +182,7 @@ def _mse(model: SurrogateDragModel, net: str, x: torch.Tensor, yn: torch.Tensor,
         return tot / (len(x) * yn.shape[1])
 
 
-class _Stepper:
+class BatchStepper:
     """The optimiser step of one net on a mini-batch of training-row indices.
 
     Every batch has the configured size: the epoch's permutation is padded with the index of a
@@ -196,7 +197,7 @@ class _Stepper:
 
     GRAPH_WARMUP = 3
 
-    def __init__(self, model: SurrogateDragModel, opt: torch.optim.Optimizer, d: _NetData, cuda_graph: bool):
+    def __init__(self, model: SurrogateDragModel, opt: torch.optim.Optimizer, d: NetData, cuda_graph: bool):
         x, y = d.t["train"]
         self.n, self.batch = len(x), d.batch
         self.model, self.opt, self.net = model, opt, d.net
@@ -263,12 +264,12 @@ class _Stepper:
         return float(self.tot) / self.n
 
 
-def _epoch(stepper: _Stepper, epoch: int, seed: int) -> float:
+def _epoch(stepper: BatchStepper, epoch: int, seed: int) -> float:
     g = torch.Generator().manual_seed(int(seed) * 1_000_003 + 7919 * epoch + NETS.index(stepper.net))
     return stepper.epoch(torch.randperm(stepper.n, generator=g).to(stepper.x.device))
 
 
-def _test_rmse(model, d: _NetData, chunk: int) -> dict[str, float]:
+def _test_rmse(model, d: NetData, chunk: int) -> dict[str, float]:
     """RMSE [N, N m] of the summed model (both nets) on this net's test rows."""
     te = d.split["test"]
     nu = np.zeros((len(te), 6))
@@ -330,7 +331,7 @@ def train_sdm(linear_table, angular_table, out: str | os.PathLike,
     for net, table, label in (("lin", linear_table, "linear"), ("ang", angular_table, "angular")):
         df, info = _load_table(table, label)
         where = f"{label} table '{info['source']}'"
-        data[net] = _NetData(net, df, info, cfg, device, where)
+        data[net] = NetData(net, df, info, cfg, device, where)
     fingerprint = {net: {"sha256": d.info["sha256"], "rows": d.info["rows"]} for net, d in data.items()}
 
     with torch.random.fork_rng(devices=[]):
@@ -356,7 +357,7 @@ def train_sdm(linear_table, angular_table, out: str | os.PathLike,
         if start > cfg.epochs:
             raise InputError(f"{ckpt_path}: checkpoint is at epoch {start}, past epochs={cfg.epochs}")
 
-    steppers = {net: _Stepper(model, opts[net], d, cfg.cuda_graph) for net, d in data.items()}
+    steppers = {net: BatchStepper(model, opts[net], d, cfg.cuda_graph) for net, d in data.items()}
     stop = cfg.epochs if cfg.max_epochs_this_run is None else min(cfg.epochs, start + int(cfg.max_epochs_this_run))
     bar = _progress(cfg, start)
     try:

@@ -52,6 +52,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import InputError
+from ..io.logs import DEFAULT_MAX_GAP
 
 __all__ = [
     "AXES",
@@ -370,7 +371,8 @@ def _fit_axis(segs: list[CoastSegment], m: float, d_fixed: dict[int, float], fit
 
 
 def _as_vehicle(vehicle):
-    from ..vehicle import Vehicle, load_vehicle, resolve_asset
+    from ..assets import resolve_asset
+    from ..vehicle import Vehicle, load_vehicle
 
     if vehicle is None or isinstance(vehicle, Vehicle):
         return vehicle
@@ -380,7 +382,7 @@ def _as_vehicle(vehicle):
 def fit_coastdown(logs: Iterable[str | os.PathLike | pd.DataFrame], vehicle="assets/usd/reference_auv.usda", *,
                   added_mass: Sequence[float] | None = None, dead_band: float | Sequence[float] | None = None,
                   fill: float | None = None, fit_bias: bool = True, fit_v0: bool = True,
-                  max_gap: float = 1.0, min_samples: int = 10,
+                  max_gap: float = DEFAULT_MAX_GAP, min_samples: int = 10,
                   min_speed: float = 0.02, max_step: float = 0.02) -> CoastdownResult:
     """Fit the linear diagonal drag model to coast-down logs (see the module docstring).
 

@@ -29,8 +29,7 @@ from pathlib import Path
 import numpy as np
 from rsl_rl.runners import OnPolicyRunner
 
-from ..assets import LINEAR_SYSID_MODEL as LINEAR_MODEL  # the drag models' files, shipped in the package
-from ..assets import SDM_MODEL
+from ..assets import LINEAR_SYSID_MODEL, SDM_MODEL, resolve_asset  # the drag models' files, shipped in the package
 from ..errors import InputError
 from ..io.atomic import atomic_path, atomic_write_text
 from .config import DRAG_MODELS, TrainConfig, ppo_train_cfg
@@ -70,7 +69,6 @@ def resolve_model(drag: str | None = "box", model: str | None = None):
     box = buoyancy + inertia_box; linear = ``assets/models/linear_sysid.toml``;
     sdm = ``assets/models/sdm.toml``."""
     from ..model import load_model, model_from_effects
-    from ..vehicle import resolve_asset
 
     if model is not None:
         if model in DRAG_MODELS:
@@ -79,7 +77,7 @@ def resolve_model(drag: str | None = "box", model: str | None = None):
     if drag == "box":
         return model_from_effects(["buoyancy", "inertia_box"])
     if drag == "linear":
-        return load_model(resolve_asset(LINEAR_MODEL))
+        return load_model(resolve_asset(LINEAR_SYSID_MODEL))
     if drag == "sdm":
         try:
             path = resolve_asset(SDM_MODEL)
