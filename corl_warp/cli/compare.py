@@ -13,23 +13,22 @@ __all__ = ["register"]
 
 
 def register(subparsers) -> None:
+    from ._args import add_logs, add_max_gap, add_step
+
     p = subparsers.add_parser("compare", help="compare models on trajectory logs (velocity and residual-wrench error)",
                               description="Replay trajectory logs through each model with multiple-shooting windows "
                                           "of one horizon; report per-axis velocity RMSE and residual-wrench RMS.")
-    p.add_argument("logs", nargs="+", metavar="LOG", help="trajectory logs, CSV or Parquet (docs/spec/data-formats.md)")
     p.add_argument("--model", action="append", required=True, metavar="M.toml",
                    help="model file; repeat to compare several")
+    add_logs(p)
     p.add_argument("--horizon", default="1.0",
                    help="prediction window [s] from each measured start; 'step' (one row) or 'trial' (default 1.0)")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for compare.json, traces.png, errors.png")
-    p.add_argument("--dt", type=float, default=None,
-                   help="simulator step [s] (default: the log step when uniform, else 0.01 with ZOH resampling)")
-    p.add_argument("--substeps", type=int, default=None,
-                   help="physics substeps per step (default: 2, more to keep the substep <= 0.01 s)")
+    add_step(p)
     p.add_argument("--sg-window", type=int, default=15, help="Savitzky-Golay window [samples, odd] (default 15)")
     p.add_argument("--sg-order", type=int, default=3, help="Savitzky-Golay order (default 3)")
     p.add_argument("--plot-trials", type=int, default=2, help="trials drawn in traces.png (default 2)")
-    p.add_argument("--max-gap", type=float, default=1.0, help="largest time step inside a trial [s] (default 1.0)")
+    add_max_gap(p)
     p.set_defaults(func=_compare)
 
 

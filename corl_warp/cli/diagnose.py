@@ -15,7 +15,8 @@ __all__ = ["register"]
 
 
 def register(subparsers) -> None:
-    from ..diagnose.defaults import ADD_BLOCKS, FOLDS, HORIZON, NULL_REPLICATES, PERMUTATIONS, WINDOW
+    from ..diagnose.defaults import ADD_BLOCKS, FOLDS, HORIZON, NULL_REPLICATES, PERMUTATIONS
+    from ._args import add_logs, add_max_gap, add_window
 
     p = subparsers.add_parser(
         "diagnose", help="find where a model fails on logs or a wrench table and which effect is missing",
@@ -24,7 +25,7 @@ def register(subparsers) -> None:
                     "of the vocabulary by the held-out share of the residual they explain, with a significance "
                     "verdict calibrated against a null; optionally add the best one and measure the held-out "
                     "error before and after.")
-    p.add_argument("logs", nargs="*", metavar="LOG", help="trajectory logs, CSV or Parquet (docs/spec/data-formats.md)")
+    add_logs(p, nargs="*")
     p.add_argument("--table", metavar="T.csv", default=None, help="diagnose on a wrench table instead of logs")
     p.add_argument("--model", required=True, metavar="M.toml", help="the model file to diagnose")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for report.json, report.html and figures")
@@ -36,8 +37,7 @@ def register(subparsers) -> None:
                         "added-mass parameters)")
     p.add_argument("--candidates", default=None,
                    help="comma-separated candidate effects (default: the whole vocabulary)")
-    p.add_argument("--window", type=float, default=WINDOW,
-                   help="weak-form window [s] (default %(default)s, hop half of it)")
+    add_window(p)
     p.add_argument("--folds", type=int, default=FOLDS, help="cross-validation blocks per trial (default %(default)s)")
     p.add_argument("--replicates", type=int, default=NULL_REPLICATES,
                    help="null replicates of the parametric bootstrap (logs; default %(default)s)")
@@ -49,7 +49,7 @@ def register(subparsers) -> None:
     p.add_argument("--blocks", type=int, default=ADD_BLOCKS,
                    help="with --add: blocks per trial, even ones to fit, odd ones held out (default %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the noise injection and the null (default 0)")
-    p.add_argument("--max-gap", type=float, default=1.0, help="largest time step inside a trial [s] (default 1.0)")
+    add_max_gap(p)
     p.set_defaults(func=_diagnose)
 
 

@@ -14,29 +14,27 @@ __all__ = ["register"]
 
 
 def register(subparsers) -> None:
-    from ..sysid.defaults import ESTIMATE_COND_LIMIT, HORIZON, MAX_NFEV, WINDOW
+    from ..sysid.defaults import ESTIMATE_COND_LIMIT, HORIZON, MAX_NFEV
+    from ._args import add_logs, add_max_gap, add_step, add_window
 
     p = subparsers.add_parser("fit", help="fit effect coefficients of a model to trajectory logs",
                               description="Estimate the named effects' coefficients (an effect the model lacks is "
                                           "added); write the fitted model and a sidecar JSON of uncertainties.")
-    p.add_argument("logs", nargs="+", metavar="LOG", help="trajectory logs, CSV or Parquet (docs/spec/data-formats.md)")
+    add_logs(p)
     p.add_argument("--model", required=True, metavar="M.toml", help="starting model file")
     p.add_argument("--free", action="append", required=True, metavar="EFFECT[.param]",
                    help="effect (default parameter) or effect.param to estimate; repeat, or give several "
                         "separated by commas (e.g. linear_drag,quadratic_drag current linear_drag.d_pos)")
     p.add_argument("--out", required=True, metavar="FITTED.toml", help="fitted model file (and FITTED.fit.json)")
-    p.add_argument("--window", type=float, default=WINDOW,
-                   help="weak-form window [s] (default %(default)s, hop half of it)")
+    add_window(p)
     p.add_argument("--horizon", default=str(HORIZON),
                    help="multiple-shooting window of the nonlinear fit [s] or 'trial' (default %(default)s)")
-    p.add_argument("--dt", type=float, default=None, help="simulator step [s] (default: the log step when uniform)")
-    p.add_argument("--substeps", type=int, default=None,
-                   help="physics substeps per step (default: 2, more to keep the substep <= 0.01 s)")
+    add_step(p)
+    add_max_gap(p)
     p.add_argument("--cond-limit", type=float, default=ESTIMATE_COND_LIMIT,
                    help="condition number above which parameters are flagged collinear (default %(default)g)")
     p.add_argument("--max-nfev", type=int, default=MAX_NFEV,
                    help="nonlinear fit: most function evaluations (default %(default)s)")
-    p.add_argument("--max-gap", type=float, default=1.0, help="largest time step inside a trial [s] (default 1.0)")
     p.add_argument("--strict", action="store_true", help="exit with status 3 when a parameter is not identifiable")
     p.set_defaults(func=_fit)
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 
 from ..assets import REFERENCE_VEHICLE, asset_name
+from ._args import add_logs, add_max_gap
 
 __all__ = ["register"]
 
@@ -35,7 +36,7 @@ def register(subparsers) -> None:
     c = sub.add_parser("coastdown", help="linear diagonal drag from coast-down trials (the paper's system ID)",
                        description="Fit m dv/dt = -d v per axis and direction (+ heave buoyancy bias) to coast-down "
                                    "logs by RK4 integration and least squares; write a linear_drag model file.")
-    c.add_argument("logs", nargs="+", metavar="LOG", help="trajectory logs, CSV or Parquet (docs/spec/data-formats.md)")
+    add_logs(c)
     c.add_argument("--vehicle", default=asset_name(REFERENCE_VEHICLE),
                    help="vehicle USD: mass, inertia, dead bands (default: the reference AUV)")
     c.add_argument("--out", required=True, metavar="LINEAR.toml", help="model file to write")
@@ -45,7 +46,7 @@ def register(subparsers) -> None:
                    help="a row coasts when every |command| is at most this (default: the vehicle's thruster dead bands)")
     c.add_argument("--fill", type=float, default=None,
                    help="coefficient for axes/directions without trials (default: missing trials are an error)")
-    c.add_argument("--max-gap", type=float, default=1.0, help="largest time step inside a trial [s] (default 1.0)")
+    add_max_gap(c)
     c.add_argument("--no-bias", action="store_true", help="do not estimate the heave buoyancy bias (hold it at 0)")
     c.add_argument("--fixed-v0", action="store_true",
                    help="take each trial's first coasting sample as the exact initial velocity (default: estimate it)")

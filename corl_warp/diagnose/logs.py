@@ -25,6 +25,7 @@ from typing import Sequence
 import numpy as np
 
 from ..errors import InputError, SimulationDiverged
+from ..io.logs import DEFAULT_MAX_GAP
 from ..sysid.replay import AXES, WRENCH_AXES, Trial, load_trials
 from .candidates import NUISANCE, VOCABULARY, Group, build_groups
 from ..sysid.stats import noise_levels
@@ -128,7 +129,7 @@ def _axis_dict(values, axes=WRENCH_AXES) -> dict:
 @single_threaded
 def diagnose_logs(model, logs: Sequence | None = None, *, window: float = WINDOW, folds: int = FOLDS,
                   replicates: int = NULL_REPLICATES, seed: int = 0, horizon: float | None = HORIZON,
-                  effects: Sequence[str] = VOCABULARY, device=None, max_gap: float = 1.0,
+                  effects: Sequence[str] = VOCABULARY, device=None, max_gap: float = DEFAULT_MAX_GAP,
                   trials: Sequence[Trial] | None = None, velocity_errors: bool = True) -> LogDiagnosis:
     """Diagnose ``model`` (HydroModel or model file) on ``logs`` (paths or DataFrames) or ``trials``.
 

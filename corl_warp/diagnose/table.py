@@ -37,7 +37,7 @@ from .logs import Diagnosis, ranking_rows, summary_head
 from .null import MIN_FRACTION, NULL_SCALE
 from .select import CANDIDATE_COND_LIMIT, Scorer, Selection, present_shares, round_one_scores, select_effects
 from ._threads import single_threaded
-from .where import binned_r2, dependence, per_group_rms
+from .where import dependence, per_group_rms
 
 __all__ = ["TABLE_CANDIDATES", "NOT_APPLICABLE", "MIN_ROWS", "CLEAN_RELATIVE", "TableDiagnosis",
            "diagnose_table", "table_groups", "model_table_wrench", "add_effect_table"]

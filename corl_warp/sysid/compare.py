@@ -23,6 +23,7 @@ from typing import Sequence
 import numpy as np
 
 from ..errors import InputError
+from ..io.logs import DEFAULT_MAX_GAP
 from .replay import AXES, SG_ORDER, SG_WINDOW, WRENCH_AXES, ReplayResult, load_trials, replay
 
 __all__ = ["Comparison", "compare_models", "write_comparison", "traces_figure", "model_names", "drag_curve",
@@ -88,7 +89,7 @@ def model_names(paths: Sequence) -> list[str]:
 
 def compare_models(logs: Sequence, models: Sequence, horizon: float | None = None, *, dt: float | None = None,
                    substeps: int | None = None, sg_window: int = SG_WINDOW, sg_order: int = SG_ORDER,
-                   device=None, max_gap: float = 1.0, names: Sequence[str] | None = None) -> Comparison:
+                   device=None, max_gap: float = DEFAULT_MAX_GAP, names: Sequence[str] | None = None) -> Comparison:
     """Replay ``logs`` through each of ``models`` (HydroModels or model files) at one ``horizon``."""
     from ..model import HydroModel, load_model
 

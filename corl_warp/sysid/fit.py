@@ -48,6 +48,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from ..errors import InputError
+from ..io.logs import DEFAULT_MAX_GAP
 from .defaults import ESTIMATE_COND_LIMIT, HORIZON, MAX_NFEV, WINDOW
 from .regressors import FIT_SPECS, param_array, param_label
 from .replay import AXES, Trial, WindowRunner, clone_model, default_grid, load_trials, make_windows, mass_matrix
@@ -355,8 +356,8 @@ def _fit_nonlinear(model, trials, entries, x0, keep, horizon, dt, substeps, sigm
 
 def fit_model(model, logs: Iterable, free: Sequence[str] | Sequence[tuple[str, str]], *, window: float = WINDOW,
               horizon: float | None = HORIZON, dt: float | None = None, substeps: int | None = None,
-              cond_limit: float = ESTIMATE_COND_LIMIT, device=None, max_gap: float = 1.0, max_nfev: int = MAX_NFEV,
-              trials: Sequence[Trial] | None = None) -> FitResult:
+              cond_limit: float = ESTIMATE_COND_LIMIT, device=None, max_gap: float = DEFAULT_MAX_GAP,
+              max_nfev: int = MAX_NFEV, trials: Sequence[Trial] | None = None) -> FitResult:
     """Fit the ``free`` parameters of ``model`` (HydroModel or model file) to ``logs``.
 
     ``window`` [s]: weak-form window; ``horizon`` [s]: multiple-shooting window of the

@@ -48,6 +48,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import InputError, SimulationDiverged
+from ..io.logs import DEFAULT_MAX_GAP
 from ..rotations import quat_to_matrix
 from ..thrust import thrust_curve
 
@@ -112,7 +113,7 @@ class Trial:
         return med if np.all(np.abs(h - med) <= rtol * med + 1e-12) else None
 
 
-def load_trials(logs: Iterable, num_thrusters: int | None = None, max_gap: float = 1.0,
+def load_trials(logs: Iterable, num_thrusters: int | None = None, max_gap: float = DEFAULT_MAX_GAP,
                 vehicle_name: str = "the vehicle") -> list[Trial]:
     """Read (or validate, for DataFrames) every log with :mod:`corl_warp.io.logs`; split trials.
 
@@ -497,7 +498,7 @@ class ReplayResult:
 
 def replay(model, logs: Iterable, horizon: float | None = None, *, dt: float | None = None,
            substeps: int | None = None, sg_window: int = SG_WINDOW, sg_order: int = SG_ORDER,
-           device=None, max_gap: float = 1.0, batch: int = 512, trials: Sequence[Trial] | None = None
+           device=None, max_gap: float = DEFAULT_MAX_GAP, batch: int = 512, trials: Sequence[Trial] | None = None
            ) -> ReplayResult:
     """Replay ``logs`` (paths or DataFrames) through ``model`` (a HydroModel or a model file).
 
