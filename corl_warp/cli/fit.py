@@ -1,6 +1,6 @@
 """``corl-warp fit``: estimate effect coefficients of a model from trajectory logs.
 
-    corl-warp fit LOG... --model M.toml --free EFFECT[.param] ... --out FITTED.toml
+    corl-warp fit LOG... --model M.toml --free EFFECT[.param][,...] [--free ...] --out FITTED.toml
 
 Effects linear in their coefficients (linear_drag, quadratic_drag, coupled_drag, net_buoyancy,
 added_mass, cob_offset, thruster_asymmetry) by weak-form least squares; current and thruster_lag by
@@ -24,7 +24,7 @@ def register(subparsers) -> None:
     p.add_argument("--model", required=True, metavar="M.toml", help="starting model file")
     p.add_argument("--free", action="append", required=True, metavar="EFFECT[.param]",
                    help="effect (default parameter) or effect.param to estimate; repeat, or give several "
-                        "separated by commas (e.g. linear_drag,quadratic_drag current linear_drag.d_pos)")
+                        "separated by commas (e.g. --free linear_drag,quadratic_drag --free current.v_c)")
     p.add_argument("--out", required=True, metavar="FITTED.toml", help="fitted model file (and FITTED.fit.json)")
     add_window(p)
     p.add_argument("--horizon", default=str(HORIZON),
