@@ -93,6 +93,17 @@ def test_no_package_imports_another_packages_private_names():
     assert not bad, "private names imported across packages:\n" + "\n".join(bad)
 
 
+def test_no_module_reaches_a_private_attribute_of_another_object():
+    """``x._name`` only on ``self`` or ``cls``: an object's private state is its class's."""
+    bad = []
+    for path, _, tree in _modules():
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")
+                    and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"))):
+                bad.append(f"{path.relative_to(ROOT)}:{node.lineno}: {ast.unparse(node)}")
+    assert not bad, "private attributes reached from outside their class:\n" + "\n".join(bad)
+
+
 def test_the_check_sees_a_private_import_across_packages():
     """The rule above, on a module written for it: a cross-package private import is found, one
     inside the package is not."""

@@ -241,6 +241,10 @@ class VehicleViewer:
         self._trails[name] = tr
         self.log_path(f"/trail/{name}", tr, color, width=0.04)
 
+    def clear_trails(self) -> None:
+        """Forget every trail (the next :meth:`push_trail` of a name starts it afresh)."""
+        self._trails = {}
+
     def set_trail(self, name: str, points: np.ndarray, color, length: int = 400):
         """Replace the trail ``name`` by ``points`` (resampled to ``length`` points)."""
         points = np.asarray(points, dtype=np.float32)

@@ -19,11 +19,18 @@ set ``spacing=(0, 0, 0)`` to draw true positions. The call never steps the simul
 
 from __future__ import annotations
 
+from weakref import WeakKeyDictionary
+
 import numpy as np
 
 from .core import VEHICLE_COLORS, VehicleViewer, _varr
 
 __all__ = ["stream_worlds"]
+
+#: the VehicleViewer made once for each Newton viewer passed in
+_WRAPPED: WeakKeyDictionary = WeakKeyDictionary()
+#: per VehicleViewer: (simulator id, worlds, spacing) it is laid out for, and the worlds' offsets (N, 3) [m]
+_LAYOUT: WeakKeyDictionary = WeakKeyDictionary()
 
 
 def stream_worlds(viewer, sim, worlds=(0,), goals: np.ndarray | None = None, t: float | None = None,
@@ -32,23 +39,24 @@ def stream_worlds(viewer, sim, worlds=(0,), goals: np.ndarray | None = None, t: 
     (a :class:`VehicleViewer`, or a ``newton.viewer.ViewerViser`` which is wrapped once).
     Returns the VehicleViewer (pass it back next time)."""
     if not isinstance(viewer, VehicleViewer):
-        wrapped = getattr(viewer, "_corl_vehicle_viewer", None)
+        wrapped = _WRAPPED.get(viewer)
         if wrapped is None:
             wrapped = VehicleViewer(viewer=viewer, verbose=False)
             wrapped.follow.value = False
-            viewer._corl_vehicle_viewer = wrapped
+            _WRAPPED[viewer] = wrapped
         viewer = wrapped
     worlds = [int(w) for w in worlds]
     key = (id(sim), tuple(worlds), tuple(spacing))
-    if getattr(viewer, "_stream_key", None) != key:
+    layout = _LAYOUT.get(viewer)
+    if layout is None or layout[0] != key:
         viewer.set_vehicles(sim.vehicle, sim.num_worlds, model=sim.newton_model, colors=None)
         viewer.viewer.set_visible_worlds(worlds)
         viewer.viewer.set_world_offsets(tuple(float(s) for s in spacing))
         off = viewer.viewer.world_offsets
-        viewer._stream_offsets = np.zeros((sim.num_worlds, 3)) if off is None else off.numpy().astype(np.float64)
-        viewer._stream_key = key
-        viewer._trails = {}
-    off = viewer._stream_offsets[worlds]
+        offsets = np.zeros((sim.num_worlds, 3)) if off is None else off.numpy().astype(np.float64)
+        layout = _LAYOUT[viewer] = (key, offsets)
+        viewer.clear_trails()
+    off = layout[1][worlds]
     states = sim.states()[worlds].astype(np.float64)
     shown = states.copy()
     shown[:, 0:3] += off
