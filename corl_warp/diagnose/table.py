@@ -26,9 +26,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from ..effects.fitting import Motion
 from ..errors import InputError
 from ..io.tables import VELOCITY_COLUMNS, WRENCH_COLUMNS
-from ..sysid.regressors import FIT_SPECS, Motion, effect_regressors, param_array, param_labels
+from ..sysid.regressors import FIT_SPECS, effect_regressors, param_array, param_labels
 from ..sysid.replay import AXES, WRENCH_AXES
 from .candidates import NUISANCE, Group
 from .defaults import FOLDS, PERMUTATIONS
@@ -36,7 +37,7 @@ from .logs import Diagnosis, ranking_rows, summary_head
 from .null import MIN_FRACTION, NULL_SCALE
 from .select import CANDIDATE_COND_LIMIT, Scorer, Selection, present_shares, round_one_scores, select_effects
 from ._threads import single_threaded
-from .where import binned_r2, dependence, per_group_rms
+from .where import dependence, per_group_rms
 
 __all__ = ["TABLE_CANDIDATES", "NOT_APPLICABLE", "MIN_ROWS", "CLEAN_RELATIVE", "TableDiagnosis",
            "diagnose_table", "table_groups", "model_table_wrench", "add_effect_table"]
