@@ -1,10 +1,16 @@
-"""`corl-warp cfd sample`: wrench tables from a model (the CFD stand-in), resumable."""
+"""`corl-warp cfd sample`: wrench tables from a model (the CFD stand-in), resumable; `cfd run`: OpenFOAM."""
 
 from __future__ import annotations
 
+<<<<<<< HEAD
 from ..assets import HULL_DRAG_MODEL, asset_name
 
 DEFAULT_MODEL = asset_name(HULL_DRAG_MODEL)
+=======
+from . import _cfd_run
+
+DEFAULT_MODEL = "assets/models/hull_drag.toml"
+>>>>>>> cfd
 
 
 def register(sub) -> None:
@@ -20,6 +26,7 @@ def register(sub) -> None:
     q.add_argument("--max-ang", type=float, default=1.5, help="|p|,|q|,|r| bound [rad/s] (default 1.5)")
     q.add_argument("--chunk", type=int, default=8192, help="rows per simulator batch")
     q.set_defaults(func=run_sample)
+    _cfd_run.add_subcommands(s)  # cfd run, cfd convergence (OpenFOAM)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
