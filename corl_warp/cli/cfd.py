@@ -2,15 +2,10 @@
 
 from __future__ import annotations
 
-<<<<<<< HEAD
 from ..assets import HULL_DRAG_MODEL, asset_name
-
-DEFAULT_MODEL = asset_name(HULL_DRAG_MODEL)
-=======
 from . import _cfd_run
 
-DEFAULT_MODEL = "assets/models/hull_drag.toml"
->>>>>>> cfd
+DEFAULT_MODEL = asset_name(HULL_DRAG_MODEL)
 
 
 def register(sub) -> None:
