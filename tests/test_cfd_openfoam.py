@@ -20,7 +20,8 @@ from corl_warp.cfd.mesh import build_mesh
 from corl_warp.cfd.sweep import Plan, PlanCase, execute_case, plan_from_table, run_sweep
 from corl_warp.cli import main
 from corl_warp.errors import InputError
-from corl_warp.vehicle import REFERENCE_VEHICLE, load_vehicle, resolve_asset
+from corl_warp.assets import REFERENCE_VEHICLE, resolve_asset
+from corl_warp.vehicle import load_vehicle
 
 from _cfd_util import CLI_ARGS, SOLVER, SPEC, openfoam_or_skip
 

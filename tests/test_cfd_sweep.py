@@ -15,7 +15,7 @@ import pytest
 from corl_warp.cfd.sweep import plan_from_samples, plan_from_table, run_sweep
 from corl_warp.errors import InputError
 from corl_warp.io.tables import read_wrench_table
-from corl_warp.vehicle import REFERENCE_VEHICLE, resolve_asset
+from corl_warp.assets import REFERENCE_VEHICLE, resolve_asset
 
 from _cfd_util import CLI_ARGS, SOLVER, SPEC, openfoam_or_skip
 

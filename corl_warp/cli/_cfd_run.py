@@ -16,7 +16,7 @@ import signal
 import sys
 from contextlib import contextmanager
 
-from ..vehicle import REFERENCE_VEHICLE
+from ..assets import REFERENCE_VEHICLE
 
 __all__ = ["add_subcommands"]
 
@@ -96,7 +96,7 @@ def _sigterm_as_interrupt():
 def run_sweep_cmd(args) -> int:
     from ..cfd.sweep import plan_from_samples, plan_from_table, run_sweep
     from ..errors import InputError
-    from ..vehicle import resolve_asset
+    from ..assets import resolve_asset
 
     if (args.plan is None) == (args.kind is None):
         raise InputError("give either a PLAN file or --kind with --n")
@@ -126,7 +126,7 @@ def run_sweep_cmd(args) -> int:
 
 def run_convergence_cmd(args) -> int:
     from ..cfd.convergence import mesh_study, study_markdown, write_study
-    from ..vehicle import resolve_asset
+    from ..assets import resolve_asset
 
     spec, settings = _settings(args)
     per_level, rich = mesh_study(resolve_asset(args.vehicle), args.velocity, args.levels, settings, spec,
@@ -141,7 +141,8 @@ def run_mirror_cmd(args) -> int:
     from ..cfd.hull import hull_from_vehicle
     from ..cfd.symmetry import mirror_axes, mirror_table
     from ..io.tables import read_wrench_table, write_wrench_table
-    from ..vehicle import load_vehicle, resolve_asset
+    from ..assets import resolve_asset
+    from ..vehicle import load_vehicle
 
     axes = mirror_axes(hull_from_vehicle(load_vehicle(resolve_asset(args.vehicle))))
     df = read_wrench_table(args.table)
@@ -158,7 +159,8 @@ def run_fit_cmd(args) -> int:
     from ..cfd.calibrate import compare_components, fit_hull_drag
     from ..io.tables import read_wrench_table
     from ..model import model_from_effects
-    from ..vehicle import load_vehicle, resolve_asset
+    from ..assets import resolve_asset
+    from ..vehicle import load_vehicle
 
     vehicle = load_vehicle(resolve_asset(args.vehicle))
     table = pd.concat([read_wrench_table(t) for t in args.table], ignore_index=True)
