@@ -21,7 +21,7 @@ from ..errors import InputError
 
 __all__ = [
     "ASSETS_DIR", "REFERENCE_VEHICLE", "REEF_SCENE", "TANK_SCENE",
-    "BOX_MODEL", "LINEAR_SYSID_MODEL", "SDM_MODEL", "HULL_DRAG_MODEL", "REFERENCE_SDM",
+    "BOX_MODEL", "LINEAR_SYSID_MODEL", "SDM_MODEL", "HULL_DRAG_MODEL", "PLANT_MODEL", "REFERENCE_SDM",
     "LINEAR_TABLE", "ANGULAR_TABLE", "COUPLED_TABLE",
     "EXAMPLE_LOGS", "EXAMPLE_NOMINAL_MODEL", "EXAMPLE_TRUTH_MODEL",
     "ASSET_PREFIX", "packaged", "asset_name", "locate", "resolve_asset",
@@ -42,6 +42,7 @@ BOX_MODEL = ASSETS_DIR / "models" / "box.toml"  # buoyancy + MuJoCo's inertia bo
 LINEAR_SYSID_MODEL = ASSETS_DIR / "models" / "linear_sysid.toml"  # linear drag fitted by coast-down trials
 SDM_MODEL = ASSETS_DIR / "models" / "sdm.toml"  # buoyancy + the reference SDM
 HULL_DRAG_MODEL = ASSETS_DIR / "models" / "hull_drag.toml"  # the reference hydrodynamics (CFD stand-in)
+PLANT_MODEL = ASSETS_DIR / "models" / "plant.toml"  # the deployment plant: evaluation only (docs/study.md)
 
 # reference data (docs/spec/data-formats.md): wrench tables of hull_drag and the SDM trained on them
 REFERENCE_SDM = ASSETS_DIR / "data" / "reference_sdm.pt"

@@ -8,7 +8,9 @@
   mini-batch at 10,000 worlds on an H100, torch profiler).
 - ``std_cap``: from update ``round(start * updates)`` on, the actor's learned std is clamped after
   each update to a bound falling linearly from its value then to ``final_std`` at update
-  ``round(end * updates)`` (see :class:`~corl_warp.train.config.PolicyConfig`).
+  ``round(end * updates)`` (see :class:`~corl_warp.train.config.PolicyConfig`). The cap's clock
+  (updates run, the std it started from) is saved in the checkpoint and restored on resume, so a
+  resumed run continues the schedule where it stopped.
 """
 
 from __future__ import annotations
@@ -82,9 +84,22 @@ class PosePPO(PPO):
                 self._std_param.clamp_(max=math.log(bound) if log else bound)
         return out
 
+    def save(self) -> dict:
+        """rsl-rl's checkpoint dict plus the std cap's clock (plain numbers: loads with weights_only)."""
+        saved = super().save()
+        saved["std_cap_clock"] = {"updates": int(self.num_updates),
+                                  "from": None if self._cap is None else self._cap["from"]}
+        return saved
+
     def load(self, loaded_dict: dict, load_cfg: dict | None, strict: bool) -> bool:
-        """rsl-rl's load; the optimizer stays fused when it is (a checkpoint carries its own flag)."""
+        """rsl-rl's load; the optimizer stays fused when it is (a checkpoint carries its own flag); the std
+        cap's clock continues from the checkpoint's."""
         iteration = super().load(loaded_dict, load_cfg, strict)
+        clock = loaded_dict.get("std_cap_clock")
+        if clock is not None:
+            self.num_updates = int(clock["updates"])
+            if self._cap is not None:
+                self._cap["from"] = clock["from"]
         if self.fused_adam:
             for g in self.optimizer.param_groups:
                 g["foreach"], g["fused"] = None, True

@@ -1,0 +1,165 @@
+"""The study's training recipe: one TrainConfig per cell, and the plateau rule that ends its training.
+
+The recipe starts from the CPU main job's (examples/train_sdm.py: the paper's PPO; observation
+normalisation; initial action std 0.5; entropy bonus 0.005; unclipped value loss; action-noise cap
+falling to 0.05) and changes what made it fit one model only (docs/study.md, "Why a recipe per
+model did not hold"):
+
+- the action-noise cap falls over [30%, 55%] of the budget and then HOLDS at its floor, instead of
+  reaching it at the very last iteration: the policy is run by its mean, and its held-out success
+  swings until the noise is small, so the mean needs iterations at low noise to settle; a model
+  that learns more slowly got none;
+- training ends on a plateau, not at a fixed count: from the hold on, the policy is validated every
+  ``validate_every`` iterations on held-out episodes of its own training model (a random stream the
+  report's evaluation never uses), and training stops once ``patience`` validations in a row have
+  not beaten the best by ``min_gain``, or at the budget; the best validated policy is the cell's
+  policy;
+- the reward handed to PPO is scaled so that its largest value per step is that of the main job's
+  (3.0): the survey reward peaks at 27 per step, the tank sets at 2.4-3.0, and the critic's targets
+  (returns of up to 1/(1 - gamma) = 100 steps of reward) then have one size for every reward set;
+- a KL target of 0.02 for the adaptive learning rate (0.01 in the main job), which reached 90% held-out
+  success in 27% fewer iterations in two seeds (docs/performance.md).
+
+The tank sets keep the paper's four terms and get the main job's two position Gaussians on top
+(1.0 exp(-||p / 3 m||^2), 0.5 exp(-||p / 0.2 m||^2)); the survey reward is the paper's as it is
+(its own wide and fine terms b1 = 2 m and b3 = 0.12 m already do that).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+from ..errors import InputError
+
+__all__ = ["Plateau", "Recipe", "CPU_RECIPE", "GPU_RECIPE", "SHAPING", "REFERENCE_MAX_REWARD", "max_reward",
+           "reward_overrides", "train_config", "success_tolerances", "training_model", "resolve_study_model",
+           "STUDY_MODELS", "DR_NOMINAL", "DR_PAYLOAD", "PAYLOAD_MASS"]
+
+#: the main job's two extra position Gaussians, on top of the paper's tank sets
+SHAPING = "lambda_pw=1.0,pw_scale=3.0,lambda_pf=0.5,pf_scale=0.2"
+#: the largest per-step reward of the main job's balanced reward with SHAPING: every reward is scaled to it
+REFERENCE_MAX_REWARD = 3.0
+#: buoyancy randomisation (volume fraction, COB radius [m]): the paper's nominal range and its doubled
+#: payload range
+DR_NOMINAL = (0.01, 0.01)
+DR_PAYLOAD = (0.02, 0.02)
+PAYLOAD_MASS = 0.907  # [kg] the paper's payload, at the stern
+
+#: drag models of the study by name -> model file (names ``assets/...`` are the shipped ones)
+STUDY_MODELS = {"box": "assets/models/box.toml", "linear": "assets/models/linear_sysid.toml",
+                "sdm": "assets/models/sdm.toml", "plant": "assets/models/plant.toml"}
+
+
+@dataclass(frozen=True)
+class Plateau:
+    """When a cell's training ends (see the module docstring)."""
+
+    validate_every: int = 50  # [iterations] between validations from the hold on (also the checkpoint interval)
+    episodes: int = 200  # held-out validation episodes on the training model
+    patience: int = 3  # validations without improvement that end training
+    min_gain: float = 0.01  # [-] success improvement that counts
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """The training settings of every cell (see the module docstring)."""
+
+    envs: int  # parallel worlds
+    iterations: int  # budget: the most PPO iterations a cell trains
+    anneal_start: float = 0.30  # [-] fraction of the budget where the action-noise cap starts falling
+    anneal_end: float = 0.55  # [-] ... and where it reaches final_std and holds (validations start here)
+    final_std: float = 0.05
+    desired_kl: float = 0.02
+    eval_episodes: int = 200  # the report's held-out evaluation (own model and plant)
+    plateau: Plateau = field(default_factory=Plateau)
+
+    def hold_iteration(self) -> int:
+        """The first validated iteration: where the cap reaches its floor, on the checkpoint grid."""
+        every = self.plateau.validate_every
+        first = int(round(self.anneal_end * self.iterations))
+        return min(self.iterations - 1, -(-first // every) * every)
+
+
+# CPU: 1024 worlds; the main job's 1200 iterations take ~7.5 min on an idle 2-core machine, so a cell of
+# at most 1400 iterations (usually stopping at ~1000 on a plateau) stays near 10 min.
+CPU_RECIPE = Recipe(envs=1024, iterations=1400, eval_episodes=200)
+# GPU: the paper's 10,000 worlds; 90% held-out success came at iteration 550 on an H100 (docs/performance.md)
+GPU_RECIPE = Recipe(envs=10_000, iterations=1000, eval_episodes=500, plateau=Plateau(episodes=500))
+
+
+def max_reward(spec) -> float:
+    """The largest per-step value of a reward (a RewardSpec): the sum of its positive terms' weights
+    (gaussian); 5 lambda_p r_p's maximum plus 2 lambda_stable (survey: r_p <= 3 + lambda_q, r_stable <= 2)."""
+    c = spec.coeffs
+    if spec.kind == "gaussian":
+        return sum(max(0.0, c[k]) for k in ("lambda_p", "lambda_q", "lambda_v", "lambda_a", "lambda_pw", "lambda_pf"))
+    return max(0.0, c["lambda_p"]) * (3.0 + c["lambda_q"]) + 2.0 * max(0.0, c["lambda_stable"])
+
+
+def reward_overrides(reward: str) -> str:
+    """The coefficient overrides of a reward set in the study: SHAPING for the tank sets, none for survey."""
+    from ..train.rewards import reward_spec
+
+    return SHAPING if reward_spec(reward).kind == "gaussian" else ""
+
+
+def success_tolerances(reward: str) -> dict:
+    """The success rule a cell's held-out episodes use: the tank's 0.20 m and 25 deg; for the survey reward
+    (no goal orientation; the field's arrival rule) 0.5 m and no orientation check."""
+    from ..train.rewards import reward_spec
+
+    if reward_spec(reward).kind == "survey":
+        return {"success_pos": 0.5, "success_ori_deg": 180.0}
+    return {"success_pos": 0.20, "success_ori_deg": 25.0}
+
+
+def train_config(model: str, reward: str, seed: int, recipe: Recipe, out: str, device: str | None,
+                 payload_range: bool = False):
+    """The TrainConfig of one cell: model file ``model``, reward set ``reward``, ``seed``; the doubled buoyancy
+    randomisation with ``payload_range``."""
+    from ..train.config import TrainConfig
+    from ..train.rewards import reward_spec
+
+    overrides = reward_overrides(reward)
+    spec = reward_spec(reward, overrides)
+    scale = REFERENCE_MAX_REWARD / max_reward(spec)
+    vol, cob = DR_PAYLOAD if payload_range else DR_NOMINAL
+    d = TrainConfig()
+    tol = success_tolerances(reward)
+    return replace(
+        d, model=str(model), iterations=int(recipe.iterations), out=str(out), device=device,
+        save_interval=recipe.plateau.validate_every, export=False,  # the cell's policy is the best validated one
+        env=replace(d.env, num_envs=int(recipe.envs), reward=reward, reward_overrides=overrides, reward_scale=scale,
+                    seed=int(seed), dr_volume_frac=vol, dr_cob_radius=cob, **tol),
+        policy=replace(d.policy, obs_normalization=True, init_std=0.5, final_std=recipe.final_std,
+                       std_anneal_start=recipe.anneal_start, std_anneal_end=recipe.anneal_end),
+        ppo=replace(d.ppo, entropy_coef=0.005, use_clipped_value_loss=False, desired_kl=recipe.desired_kl))
+
+
+def resolve_study_model(name: str) -> str:
+    """A drag model's name (box | linear | sdm | plant) as its shipped file, or a file name unchanged."""
+    return STUDY_MODELS.get(str(name), str(name))
+
+
+def training_model(path: str, device: str):
+    """The model in ``path`` (InputError naming the file and line if it does not load); on the CPU an
+    ``sdm`` effect is switched to its baked grid (the same SDM, ~200x faster to evaluate)."""
+    from ..model import load_model
+    from ..vehicle import resolve_asset
+
+    model = load_model(resolve_asset(resolve_study_model(path)))
+    sdm = model.effect("sdm")
+    if sdm is not None and not str(device).startswith("cuda") and sdm.values.get("mode") != "baked":
+        model = model.with_effect("sdm", **dict(sdm.to_toml_values(), mode="baked"))
+    return model
+
+
+def check_recipe(recipe: Recipe) -> None:
+    if recipe.envs < 1 or recipe.iterations < 2:
+        raise InputError(f"need envs >= 1 and iterations >= 2 (got {recipe.envs}, {recipe.iterations})")
+    p = recipe.plateau
+    if p.validate_every < 1 or p.episodes < 1 or p.patience < 1:
+        raise InputError(f"need validate_every, episodes, patience >= 1 (got {p.validate_every}, {p.episodes}, "
+                         f"{p.patience})")
+    if not 0.0 <= recipe.anneal_start <= recipe.anneal_end <= 1.0:
+        raise InputError(f"need 0 <= anneal_start <= anneal_end <= 1 (got {recipe.anneal_start}, {recipe.anneal_end})")
