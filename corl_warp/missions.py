@@ -45,6 +45,7 @@ TANK_ANG_TOL = np.deg2rad(25.0)  # [rad]
 FIELD_SIDE = 4.0  # [m]
 FIELD_POS_TOL = 0.5  # [m]
 SEGMENT_TIMEOUT = 60.0  # [s] a segment not finished by then counts as not reached; the mission moves on
+TOL_SLACK = 1e-9  # [m, rad] a waypoint exactly at a tolerance counts, whatever the floating-point rounding
 
 
 def orientation_error(q_a: np.ndarray, q_b: np.ndarray) -> np.ndarray:
@@ -133,10 +134,11 @@ def make_pattern(name: str, origin=None, heading: float | None = None, **kw) -> 
 
 
 def reached(pattern: Pattern, waypoint: Waypoint, x: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Whether positions ``x`` (..., 3) with orientations ``q`` (..., 4) count as arrived."""
-    ok = np.linalg.norm(np.asarray(x) - waypoint.position, axis=-1) <= pattern.pos_tol
+    """Whether positions ``x`` (..., 3) with orientations ``q`` (..., 4) count as arrived (at a tolerance
+    counts: ``<=``, up to ``TOL_SLACK`` of rounding)."""
+    ok = np.linalg.norm(np.asarray(x) - waypoint.position, axis=-1) <= pattern.pos_tol + TOL_SLACK
     if pattern.ang_tol is not None:
-        ok &= orientation_error(q, waypoint.quat) <= pattern.ang_tol
+        ok &= orientation_error(q, waypoint.quat) <= pattern.ang_tol + TOL_SLACK
     return ok
 
 

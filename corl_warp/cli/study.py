@@ -91,7 +91,7 @@ def run(args) -> int:
     signal.signal(signal.SIGTERM, _interrupt)
     t0 = time.time()
     try:
-        data = run_study(settings_from_args(args))
+        data = run_study(settings_from_args(args), say=lambda msg: print(msg, flush=True))
     except KeyboardInterrupt:
         print(f"interrupted: re-run the same command to finish what is left ({args.out})")
         return 130
