@@ -341,3 +341,25 @@ def test_one_load_policy_for_evaluation_and_viewer(tmp_path):
         load_policy(tmp_path / "model_3.pt")
     with pytest.raises(InputError, match="does not exist"):
         policy_controller(tmp_path / "nope.pt")
+
+
+def test_std_cap_clock_is_kept_in_the_checkpoint(tmp_path):
+    """A resumed PosePPO continues the cap schedule: the clock (updates run, the std it started from) comes
+    back from the checkpoint, so the bound after the resume is the one an uninterrupted run would apply."""
+    from corl_warp.train.ppo import std_cap_bound
+    from corl_warp.train.runner import PoseRunner
+
+    cfg = ppo_train_cfg(TrainConfig(iterations=6, ppo=PPOConfig(num_steps_per_env=STEPS),
+                                    policy=PolicyConfig(init_std=1.0, final_std=0.1, std_anneal_start=0.0,
+                                                        std_anneal_end=1.0)))
+    quiet = dict(print_fn=lambda *a, **k: None)
+    runner = PoseRunner(StubEnv(), cfg, None, "cpu", **quiet)
+    runner.learn(num_learning_iterations=3)
+    runner.save(str(tmp_path / "model_2.pt"))
+    start = runner.alg._cap["from"]
+    other = PoseRunner(StubEnv(), cfg, None, "cpu", **quiet)
+    other.load(str(tmp_path / "model_2.pt"))
+    assert other.alg.num_updates == 3 and other.alg._cap["from"] == pytest.approx(start)
+    other.learn(num_learning_iterations=1)
+    std = float(other.alg.get_policy().distribution.std_param.detach().max())
+    assert std <= std_cap_bound(3, 0, 5, start, 0.1) + 1e-6  # the 4th update's bound of the 6-update schedule

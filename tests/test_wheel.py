@@ -34,7 +34,7 @@ CURRENT_ATOL = 0.03  # [m/s] recovered from one log with realistic noise
 
 def _packaged_files() -> list[Path]:
     files = [assets.REFERENCE_VEHICLE, assets.REEF_SCENE, assets.TANK_SCENE, assets.BOX_MODEL,
-             assets.LINEAR_SYSID_MODEL, assets.SDM_MODEL, assets.HULL_DRAG_MODEL, assets.REFERENCE_SDM,
+             assets.LINEAR_SYSID_MODEL, assets.SDM_MODEL, assets.HULL_DRAG_MODEL, assets.PLANT_MODEL, assets.REFERENCE_SDM,
              assets.LINEAR_TABLE, assets.ANGULAR_TABLE, assets.COUPLED_TABLE, *assets.EXAMPLE_LOGS,
              assets.EXAMPLE_NOMINAL_MODEL, assets.EXAMPLE_TRUTH_MODEL]
     return [f for f in files if f.is_file()]  # the SDM weights may not be made yet (scripts/make_reference_data.sh)
