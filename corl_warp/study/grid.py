@@ -220,6 +220,8 @@ def _run_cell(cell: Cell, settings: StudySettings, cdir: Path, print_fn) -> dict
     device = resolve_device(settings.device)
     if not device.startswith("cuda"):
         torch.set_num_threads(max(1, settings.torch_threads))
+    else:  # concurrent cells share the host's cores (their PPO is host-bound)
+        torch.set_num_threads(max(1, (os.cpu_count() or 1) // _jobs(settings, device)))
     recipe = _recipe(settings, device)
     model_path = settings.models[cell.drag]
     model = training_model(model_path, device)
