@@ -129,3 +129,20 @@ def test_installed_wheel_simulates_and_diagnoses_from_any_directory(installed, t
     assert top["effect"] == "current" and top["significant"]
     np.testing.assert_allclose(top["params"]["v_c"], TRUE_CURRENT, atol=CURRENT_ATOL)
     assert (cwd / "d1" / "report.html").is_file()
+
+
+def test_installed_wheel_runs_the_main_job_from_any_directory(installed, tmp_path):
+    """The main job (examples/train_sdm.py, copied out of the repository) on the wheel's packaged SDM
+    model, a few iterations: its outputs name the packaged files and its evaluation ran."""
+    _, bindir, env = installed
+    cwd = tmp_path / "elsewhere"
+    cwd.mkdir()
+    shutil.copy2(REPO / "examples" / "train_sdm.py", cwd / "main_job.py")
+    p = subprocess.run([str(bindir / "python"), "main_job.py", "--out", "run", "--iterations", "2", "--envs", "32",
+                        "--episodes", "2"], cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
+    report = json.loads((cwd / "run" / "eval.json").read_text())
+    assert report["episodes"] == 2 and 0.0 <= report["success_rate"] <= 1.0
+    model = (cwd / "run" / "model.toml").read_text()
+    assert 'vehicle = "assets/usd/reference_auv.usda"' in model  # the packaged vehicle, by its user-facing name
+    assert (cwd / "run" / "policy.pt").is_file()
