@@ -143,12 +143,20 @@ def load_model(path: str | Path) -> HydroModel:
     out-of-range values raise :class:`InputError` naming the file and line."""
     path = locate(path)
     if not path.is_file():
-        raise InputError(f"model file '{path}' does not exist")
-    text = path.read_text()
+        raise InputError(f"model file '{path}' " + ("is a folder" if path.is_dir() else "does not exist"))
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise InputError(f"{path}: not a UTF-8 text file (byte {e.start}); a model file is TOML text") from None
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise InputError(f"{path}: not valid TOML: {e}") from None
+    if not doc.get("effect"):
+        raise InputError(f"{path}: no [[effect]] table: a model file names at least one effect "
+                         f"(docs/spec/effects.md)" + ("; the file is empty" if not text.strip() else ""))
+    if not isinstance(doc.get("description", ""), str):
+        raise InputError(f"{path}: 'description' must be a string")
     line = _line_index(text)
 
     def at(k: int | None, key: str | None = None) -> str:
@@ -173,6 +181,8 @@ def load_model(path: str | Path) -> HydroModel:
     for k, raw in enumerate(raw_effects):
         if not isinstance(raw, dict) or "name" not in raw:
             raise InputError(f"{at(k)}: an [[effect]] needs a 'name'")
+        if not isinstance(raw["name"], str):
+            raise InputError(f"{at(k, 'name')}: an effect's 'name' must be a string, got {raw['name']!r}")
         values = {key: v for key, v in raw.items() if key != "name"}
         name = raw["name"]
         values = _resolve_paths(name, values, path, at(k, None), line, k)

@@ -7,6 +7,8 @@ docs/spec/vehicle.md: SI, body frame x forward / y left / z up.
 
 from __future__ import annotations
 
+import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -66,6 +68,18 @@ class Vehicle:
         return np.vstack([self.thruster_dir.T, np.cross(r, self.thruster_dir).T])
 
 
+#: physical bounds of the vehicle's figures (well inside the float32 range the kernels compute in)
+MASS_LIMIT = 1e9  # [kg]
+INERTIA_LIMIT = 1e12  # [kg m^2]
+VOLUME_LIMIT = 1e6  # [m^3]
+LENGTH_LIMIT = 1e4  # [m] |position| of the COM, COB, thrusters and hull vertices
+DENSITY_LIMIT = 1e5  # [kg/m^3]
+VISCOSITY_LIMIT = 1e3  # [Pa s]
+GRAVITY_LIMIT = 1e3  # [m/s^2]
+THRUST_LIMIT = 1e9  # [N]
+EXPONENT_LIMIT = 10.0  # [-] of the thrust curve
+
+
 def _attr(prim, name: str, where: str, required: bool = True):
     a = prim.GetAttribute(name)
     if not a or not a.HasAuthoredValue():
@@ -75,35 +89,74 @@ def _attr(prim, name: str, where: str, required: bool = True):
     return a.Get()
 
 
-def _f(x) -> float:
+def _f(x, where: str = "", name: str = "") -> float:
     """USD floats are float32: recover the decimal figure that was written (7 significant digits)."""
-    return float(f"{float(x):.7g}")
+    try:
+        return float(f"{float(x):.7g}")
+    except (TypeError, ValueError):
+        raise InputError(f"{where}: attribute '{name}' must be a number, got {x!r}") from None
 
 
-def _vec(value, n: int, where: str, name: str) -> np.ndarray:
-    v = np.asarray([_f(x) for x in value], dtype=np.float64).reshape(-1)
+def _vec(value, n: int, where: str, name: str, limit: float = LENGTH_LIMIT) -> np.ndarray:
+    try:
+        items = list(value)
+    except TypeError:
+        raise InputError(f"{where}: attribute '{name}' must be {n} numbers, got {value!r}") from None
+    v = np.asarray([_f(x, where, name) for x in items], dtype=np.float64).reshape(-1)
     if v.shape != (n,) or not np.all(np.isfinite(v)):
         raise InputError(f"{where}: attribute '{name}' must be {n} finite numbers, got {list(v)}")
+    if np.any(np.abs(v) > limit):
+        raise InputError(f"{where}: attribute '{name}' must lie within +/-{limit:g}, got {list(v)}")
     return v
 
 
-def _positive(value, where: str, name: str) -> float:
-    x = _f(value)
-    if not np.isfinite(x) or x <= 0.0:
-        raise InputError(f"{where}: attribute '{name}' must be a positive number, got {value}")
+def _positive(value, where: str, name: str, limit: float = math.inf) -> float:
+    x = _f(value, where, name)
+    if not np.isfinite(x) or x <= 0.0 or x > limit:
+        raise InputError(f"{where}: attribute '{name}' must be a positive number"
+                         + (f" at most {limit:g}" if math.isfinite(limit) else "") + f", got {value}")
     return x
 
 
+def _usd_reason(message: str, path: Path) -> str:
+    """USD's reason for refusing a file, without its C++ locations: "parse error at line 28 (in
+    </prim.attribute>)" or the first error's text."""
+    reasons = re.findall(r" : '(.*?)'\s*(?=\n\s*Error in|\Z)", message, flags=re.S)
+    if not reasons:
+        return "unreadable"
+    first = reasons[0].strip()
+    m = re.search(r":(\d+):\d+: parse error.*?( in <[^>]*>)?$", first, flags=re.S)
+    if m:
+        return f"parse error at line {m.group(1)}{m.group(2) or ''}"
+    for name in (str(path.resolve()), str(path)):
+        for quoted in (f"<{name}>", f"@{name}@", name):
+            first = first.replace(quoted, "the file")
+    return re.sub(r"pxrInternal\w*::", "", first).strip()
+
+
+def _open_stage(path: Path):
+    """The USD stage of ``path``; InputError (with USD's reason, and the line where it says one) for a
+    file that is not USD, truncated or unreadable."""
+    from pxr import Tf, Usd
+
+    try:
+        stage = Usd.Stage.Open(str(path))
+    except Tf.ErrorException as e:
+        raise InputError(f"{path}: not a readable USD file ({_usd_reason(str(e), path)})") from None
+    if stage is None:
+        raise InputError(f"{path}: not a readable USD stage")
+    return stage
+
+
 def load_vehicle(path: str | Path) -> Vehicle:
-    """Read and validate a vehicle USD. Errors name the file, the prim and the attribute."""
+    """Read and validate a vehicle USD. Errors name the file, the prim and the attribute; a file that
+    is not USD (or truncated) is an InputError naming the file."""
     from pxr import Usd, UsdGeom, UsdPhysics
 
     path = locate(path)
     if not path.is_file():
-        raise InputError(f"vehicle USD '{path}' does not exist")
-    stage = Usd.Stage.Open(str(path))
-    if stage is None:
-        raise InputError(f"{path}: not a readable USD stage")
+        raise InputError(f"vehicle USD '{path}' " + ("is a folder" if path.is_dir() else "does not exist"))
+    stage = _open_stage(path)
     bodies = [p for p in stage.Traverse() if p.HasAPI(UsdPhysics.RigidBodyAPI)]
     if len(bodies) != 1:
         raise InputError(f"{path}: expected exactly one prim with PhysicsRigidBodyAPI, found {len(bodies)}")
@@ -111,39 +164,50 @@ def load_vehicle(path: str | Path) -> Vehicle:
     where = str(path)
     if not body.HasAPI(UsdPhysics.MassAPI):
         raise InputError(f"{where}: rigid body {body.GetPath()} has no PhysicsMassAPI (mass, inertia, centre of mass)")
-    mass = _positive(_attr(body, "physics:mass", where), where, "physics:mass")
-    diag = _vec(_attr(body, "physics:diagonalInertia", where), 3, where, "physics:diagonalInertia")
+    mass = _positive(_attr(body, "physics:mass", where), where, "physics:mass", MASS_LIMIT)
+    diag = _vec(_attr(body, "physics:diagonalInertia", where), 3, where, "physics:diagonalInertia", INERTIA_LIMIT)
     if np.any(diag <= 0):
         raise InputError(f"{where}: 'physics:diagonalInertia' must be positive, got {list(diag)}")
     axes = _attr(body, "physics:principalAxes", where, required=False)
     R = np.eye(3)
     if axes is not None:
-        q = np.array([axes.GetImaginary()[0], axes.GetImaginary()[1], axes.GetImaginary()[2], axes.GetReal()])
-        R = quat_to_matrix(q)
+        try:
+            q = np.array([axes.GetImaginary()[0], axes.GetImaginary()[1], axes.GetImaginary()[2], axes.GetReal()],
+                         dtype=np.float64)
+        except (AttributeError, TypeError, IndexError):
+            raise InputError(f"{where}: attribute 'physics:principalAxes' must be a quaternion, got {axes!r}") from None
+        if not (np.all(np.isfinite(q)) and abs(np.linalg.norm(q) - 1.0) < 1e-3):
+            raise InputError(f"{where}: attribute 'physics:principalAxes' must be a unit quaternion, got {list(q)}")
+        R = quat_to_matrix(q / np.linalg.norm(q))
     inertia = R @ np.diag(diag) @ R.T
     com = _vec(_attr(body, "physics:centerOfMass", where), 3, where, "physics:centerOfMass")
-    volume = _positive(_attr(body, "corl:volume", where), where, "corl:volume")
+    volume = _positive(_attr(body, "corl:volume", where), where, "corl:volume", VOLUME_LIMIT)
     cob = _vec(_attr(body, "corl:cob", where), 3, where, "corl:cob")
-    rho = _positive(_attr(body, "corl:water_density", where), where, "corl:water_density")
-    mu = _positive(_attr(body, "corl:water_viscosity", where), where, "corl:water_viscosity")
-    g = _positive(_attr(body, "corl:gravity", where), where, "corl:gravity")
+    rho = _positive(_attr(body, "corl:water_density", where), where, "corl:water_density", DENSITY_LIMIT)
+    mu = _positive(_attr(body, "corl:water_viscosity", where), where, "corl:water_viscosity", VISCOSITY_LIMIT)
+    g = _positive(_attr(body, "corl:gravity", where), where, "corl:gravity", GRAVITY_LIMIT)
 
     thrusters = []
     for prim in Usd.PrimRange(body):
         if prim.HasAttribute("corl:thruster:position"):
             tw = f"{where}: thruster {prim.GetPath()}"
             idx = _attr(prim, "corl:thruster:index", tw)
+            if isinstance(idx, bool) or not isinstance(idx, (int, np.integer)):
+                raise InputError(f"{tw}: attribute 'corl:thruster:index' must be an int, got {idx!r}")
             pos = _vec(_attr(prim, "corl:thruster:position", tw), 3, tw, "corl:thruster:position")
             d = _vec(_attr(prim, "corl:thruster:direction", tw), 3, tw, "corl:thruster:direction")
             if abs(np.linalg.norm(d) - 1.0) > 1e-3:
                 raise InputError(f"{tw}: 'corl:thruster:direction' must be a unit vector, |d| = {np.linalg.norm(d):.4f}")
-            db = _f(_attr(prim, "corl:thruster:dead_band", tw))
+            db = _f(_attr(prim, "corl:thruster:dead_band", tw), tw, "corl:thruster:dead_band")
             if not 0.0 <= db < 1.0:
                 raise InputError(f"{tw}: 'corl:thruster:dead_band' must be in [0, 1), got {db}")
             thrusters.append((int(idx), prim.GetName(), pos, d / np.linalg.norm(d), db,
-                              _positive(_attr(prim, "corl:thruster:max_forward", tw), tw, "corl:thruster:max_forward"),
-                              _positive(_attr(prim, "corl:thruster:max_reverse", tw), tw, "corl:thruster:max_reverse"),
-                              _positive(_attr(prim, "corl:thruster:exponent", tw), tw, "corl:thruster:exponent")))
+                              _positive(_attr(prim, "corl:thruster:max_forward", tw), tw, "corl:thruster:max_forward",
+                                        THRUST_LIMIT),
+                              _positive(_attr(prim, "corl:thruster:max_reverse", tw), tw, "corl:thruster:max_reverse",
+                                        THRUST_LIMIT),
+                              _positive(_attr(prim, "corl:thruster:exponent", tw), tw, "corl:thruster:exponent",
+                                        EXPONENT_LIMIT)))
     if not thrusters:
         raise InputError(f"{where}: no thrusters under {body.GetPath()} (prims with 'corl:thruster:position')")
     thrusters.sort(key=lambda t: t[0])
@@ -154,11 +218,19 @@ def load_vehicle(path: str | Path) -> Vehicle:
     if not meshes:
         raise InputError(f"{where}: rigid body {body.GetPath()} has no hull mesh (UsdGeom.Mesh child)")
     m = UsdGeom.Mesh(meshes[0])
-    verts = np.asarray(m.GetPointsAttr().Get(), dtype=np.float64)
-    counts = np.asarray(m.GetFaceVertexCountsAttr().Get())
-    idx = np.asarray(m.GetFaceVertexIndicesAttr().Get(), dtype=np.int64)
+    mw = f"{where}: hull mesh {meshes[0].GetPath()}"
+    try:
+        verts = np.asarray(m.GetPointsAttr().Get(), dtype=np.float64).reshape(-1, 3)
+        counts = np.asarray(m.GetFaceVertexCountsAttr().Get(), dtype=np.int64).reshape(-1)
+        idx = np.asarray(m.GetFaceVertexIndicesAttr().Get(), dtype=np.int64).reshape(-1)
+    except (TypeError, ValueError):
+        raise InputError(f"{mw}: needs 'points', 'faceVertexCounts' and 'faceVertexIndices'") from None
+    if len(verts) < 4 or len(counts) < 4 or not np.all(np.isfinite(verts)) or np.any(np.abs(verts) > LENGTH_LIMIT):
+        raise InputError(f"{mw}: needs at least 4 finite points within +/-{LENGTH_LIMIT:g} m and 4 faces")
     if np.any(counts != 3):
-        raise InputError(f"{where}: hull mesh {meshes[0].GetPath()} must be triangulated")
+        raise InputError(f"{mw} must be triangulated")
+    if idx.size != 3 * len(counts) or idx.min() < 0 or idx.max() >= len(verts):
+        raise InputError(f"{mw}: 'faceVertexIndices' must hold 3 indices per face, each in 0..{len(verts) - 1}")
 
     return Vehicle(
         path=path.resolve(), prim=str(body.GetPath()), mass=mass, inertia=inertia, com=com, volume=volume, cob=cob,
@@ -169,4 +241,3 @@ def load_vehicle(path: str | Path) -> Vehicle:
         thruster_max_rev=np.array([t[6] for t in thrusters]), thruster_exponent=np.array([t[7] for t in thrusters]),
         hull_vertices=verts, hull_faces=idx.reshape(-1, 3),
     )
-

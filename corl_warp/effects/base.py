@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 
 from ..errors import InputError
+from ..io.validate import PARAM_LIMIT
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..simulator import Simulator
@@ -44,6 +45,7 @@ class Param:
     hi: float = math.inf
     kind: str = "float"  # "float", "path" or "choice"
     choices: tuple[str, ...] = ()
+    integer: bool = False  # a count (e.g. grid points): whole numbers only
 
     @property
     def size(self) -> int:
@@ -140,6 +142,12 @@ class Effect:
             raise InputError(f"{self.where}: parameter '{p.name}' needs {want} [{p.unit}], got {got}")
         if not np.all(np.isfinite(arr)):
             raise InputError(f"{self.where}: parameter '{p.name}' contains NaN or inf")
+        if np.any(np.abs(arr) > PARAM_LIMIT):  # the kernels' float32 products would overflow
+            raise InputError(f"{self.where}: parameter '{p.name}' must lie within +/-{PARAM_LIMIT:g} {p.unit} "
+                             f"(the simulator computes in float32), got {arr.reshape(-1).tolist()}")
+        if p.integer and not np.all(arr == np.round(arr)):
+            raise InputError(f"{self.where}: parameter '{p.name}' must be a whole number, got "
+                             f"{arr.reshape(-1).tolist()}")
         if np.any(arr < p.lo) or np.any(arr > p.hi):
             raise InputError(f"{self.where}: parameter '{p.name}' must lie in [{p.lo}, {p.hi}] {p.unit}, "
                              f"got {arr.reshape(-1).tolist()}")

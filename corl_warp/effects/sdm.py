@@ -93,7 +93,7 @@ class SDM(Effect):
         Param("mode", (), "-", "evaluation path", kind="choice", choices=("auto", "mlp", "torch", "baked")),
         Param("precision", (), "-", "precision of the fused MLP's layer-2 products (fp32 accumulation)", kind="choice",
               choices=PRECISIONS),
-        Param("grid", (), "-", "points per axis of the baked grid", lo=4, hi=512),
+        Param("grid", (), "-", "points per axis of the baked grid", lo=4, hi=512, integer=True),
     )
 
     def defaults(self, vehicle):

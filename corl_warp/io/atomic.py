@@ -1,6 +1,8 @@
 """Atomic file output: write to a temporary file beside the target, then rename.
 
-A crash or Ctrl-C never leaves a half-written dataset, table or checkpoint behind.
+A crash or Ctrl-C never leaves a half-written dataset, table or checkpoint behind. The temporary
+file is named ``.<target name>.tmp-<pid>-<random><suffix>``; one left by a process that was
+killed (SIGKILL, power loss) is removed by the next atomic write of the same target.
 """
 
 from __future__ import annotations
@@ -11,7 +13,46 @@ import tempfile
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["atomic_path", "atomic_write_text", "atomic_write_files", "write_frame"]
+__all__ = ["atomic_path", "atomic_write_text", "atomic_write_files", "write_frame", "temp_prefix",
+           "remove_stale_temps"]
+
+
+def temp_prefix(target: str | os.PathLike) -> str:
+    """The name prefix of the temporary files of writes to ``target`` (before the pid)."""
+    return f".{Path(target).name}.tmp-"
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # exists, owned by another user
+        return True
+    return True
+
+
+def remove_stale_temps(target: str | os.PathLike) -> list[Path]:
+    """Remove the temporary files of interrupted writes to ``target`` whose process is gone; the
+    paths removed."""
+    target = Path(target)
+    prefix = temp_prefix(target)
+    removed = []
+    try:
+        names = os.listdir(target.parent if str(target.parent) else ".")
+    except OSError:
+        return removed
+    for name in names:
+        if not name.startswith(prefix):
+            continue
+        pid = name[len(prefix):].split("-", 1)[0]
+        if pid.isdigit() and not _alive(int(pid)):
+            with contextlib.suppress(OSError):
+                (target.parent / name).unlink()
+                removed.append(target.parent / name)
+    return removed
 
 
 @contextlib.contextmanager
@@ -24,8 +65,9 @@ def atomic_path(target: str | os.PathLike, suffix: str | None = None) -> Iterato
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix if suffix is not None else target.suffix,
-                               dir=target.parent)
+    remove_stale_temps(target)
+    fd, tmp = tempfile.mkstemp(prefix=f"{temp_prefix(target)}{os.getpid()}-",
+                               suffix=suffix if suffix is not None else target.suffix, dir=target.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:

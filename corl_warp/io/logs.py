@@ -33,6 +33,7 @@ import pandas as pd
 from ..assets import locate
 from ..errors import InputError
 from .atomic import write_frame
+from .validate import POSITION_LIMIT, RATE_LIMIT, SPEED_LIMIT, TIME_LIMIT
 
 __all__ = [
     "STATE_COLUMNS",
@@ -47,6 +48,7 @@ __all__ = [
     "validate_log",
     "write_log",
     "split_trials",
+    "log_format",
 ]
 
 POSITION_COLUMNS = ("x", "y", "z")  # [m] COM, world frame
@@ -57,6 +59,10 @@ STATE_COLUMNS = ("t",) + POSITION_COLUMNS + QUATERNION_COLUMNS + VELOCITY_COLUMN
 DEFAULT_MAX_GAP = 1.0  # [s] largest time step allowed inside a trial
 QUAT_NORM_TOL = 1e-3  # |q| must lie within this of 1 (then it is renormalised)
 COMMAND_TOL = 1e-6  # commands may overshoot [-1, 1] by this much (then they are clipped)
+
+#: largest magnitude of each column (corl_warp.io.validate: physical bounds inside float32's range)
+LIMITS = {"t": TIME_LIMIT, **{c: POSITION_LIMIT for c in POSITION_COLUMNS},
+          **{c: SPEED_LIMIT for c in VELOCITY_COLUMNS[:3]}, **{c: RATE_LIMIT for c in VELOCITY_COLUMNS[3:]}}
 
 _CMD_RE = re.compile(r"^cmd(\d+)$")
 _CSV_SUFFIXES = (".csv", ".csv.gz", ".txt")
@@ -72,7 +78,8 @@ def command_columns(df: pd.DataFrame) -> list[str]:
     return [c for _, c in sorted(found)]
 
 
-def _format(path: Path | str) -> str:
+def log_format(path: Path | str) -> str:
+    """``"csv"`` or ``"parquet"`` by the file name; InputError for any other name."""
     name = str(path).lower()
     if name.endswith(_CSV_SUFFIXES):
         return "csv"
@@ -96,12 +103,13 @@ def read_log(path: str | os.PathLike, *, max_gap: float = DEFAULT_MAX_GAP) -> pd
     a file here is the packaged file of that name (e.g. the example logs).
     """
     path = locate(path)
-    fmt = _format(path)
+    fmt = log_format(path)
     if not path.is_file():
         raise InputError(f"{path}: log file does not exist")
     try:
         if fmt == "csv":
-            df = pd.read_csv(path, dtype={"trial": str}, skipinitialspace=True)
+            _check_header(path)
+            df = pd.read_csv(path, dtype={"trial": str}, skipinitialspace=True, encoding="utf-8-sig")
         else:
             df = pd.read_parquet(path)
     except InputError:
@@ -109,6 +117,22 @@ def read_log(path: str | os.PathLike, *, max_gap: float = DEFAULT_MAX_GAP) -> pd
     except Exception as e:  # parser errors: report them at the boundary, with the file
         raise InputError(f"{path}: cannot be read as {fmt.upper()}: {e}") from e
     return validate_log(df, source=str(path), max_gap=max_gap)
+
+
+def _check_header(path: Path) -> None:
+    """Duplicate names in a CSV header (pandas would rename the second ``u`` to ``u.1`` and drop it)."""
+    import csv
+    import gzip
+
+    opener = gzip.open if str(path).lower().endswith(".gz") else open
+    with opener(path, "rt", newline="", encoding="utf-8-sig") as f:
+        header = next(csv.reader(f), None)
+    if not header:
+        raise InputError(f"{path}: empty file (expected a header row naming the columns)")
+    names = [h.strip() for h in header]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InputError(f"{path}: column(s) {', '.join(repr(d) for d in dup)} appear more than once in the header")
 
 
 def _where(source: str, row: int, column: str, more: int = 0) -> str:
@@ -130,7 +154,8 @@ def validate_log(df: pd.DataFrame, *, source: str = "<DataFrame>", max_gap: floa
 
     1. required columns present: ``t x y z qx qy qz qw u v w p q r`` and ``cmd0..cmdK``
        (at least ``cmd0``, no index skipped);
-    2. every value of those columns numeric, then finite (no empty cell, NaN or inf);
+    2. every value of those columns numeric, then finite (no empty cell, NaN or inf), then within
+       its physical bound (:data:`LIMITS`);
     3. ``trial`` (when present) has no empty value, and the rows of a trial are
        contiguous: a trial id that reappears after another trial is an error;
     4. ``t`` strictly increasing within a trial, with no step larger than ``max_gap`` [s];
@@ -182,6 +207,14 @@ def validate_log(df: pd.DataFrame, *, source: str = "<DataFrame>", max_gap: floa
         j = int(np.flatnonzero(bad[i])[0])
         what = "empty or NaN" if np.isnan(values[i, j]) else f"not finite ({values[i, j]})"
         raise InputError(f"{_where(source, i + 1, numeric[j], len(rows) - 1)}: value is {what}")
+    limits = np.array([LIMITS.get(c, np.inf) for c in numeric])
+    big = np.abs(values) > limits
+    if big.any():
+        rows = np.flatnonzero(big.any(axis=1))
+        i = int(rows[0])
+        j = int(np.flatnonzero(big[i])[0])
+        raise InputError(f"{_where(source, i + 1, numeric[j], len(rows) - 1)}: {values[i, j]:g} is beyond the "
+                         f"physical bound +/-{limits[j]:g} (values must fit the simulator's float32 arithmetic)")
 
     # 3. trials
     if "trial" in df.columns:
@@ -256,7 +289,7 @@ def write_log(df: pd.DataFrame, path: str | os.PathLike, *, max_gap: float = DEF
     left behind. Returns the path written.
     """
     path = Path(path)
-    fmt = _format(path)
+    fmt = log_format(path)
     clean = validate_log(df, source=f"log to be written to {path}", max_gap=max_gap)
     return write_frame(clean, path, fmt)
 

@@ -35,6 +35,7 @@ import pandas as pd
 from ..assets import locate
 from ..errors import InputError
 from .atomic import write_frame
+from .validate import RATE_LIMIT, SPEED_LIMIT, WRENCH_LIMIT
 
 __all__ = [
     "VELOCITY_COLUMNS",
@@ -47,6 +48,7 @@ __all__ = [
     "read_wrench_table",
     "write_wrench_table",
     "validate_wrench_table",
+    "table_format",
 ]
 
 LINEAR_VELOCITY_COLUMNS = ("u", "v", "w")  # [m/s] body frame, COM
@@ -56,12 +58,17 @@ WRENCH_COLUMNS = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")  # [N, N m] body frame, ab
 REQUIRED_COLUMNS = VELOCITY_COLUMNS + WRENCH_COLUMNS
 KINDS = ("linear", "angular", "coupled")
 KIND_ZERO_TOL = 1e-9  # [m/s or rad/s] a velocity of a "zero" component must be within this of 0
+#: largest magnitude of each column (corl_warp.io.validate: physical bounds inside float32's range)
+LIMITS = {**{c: SPEED_LIMIT for c in LINEAR_VELOCITY_COLUMNS}, **{c: RATE_LIMIT for c in ANGULAR_VELOCITY_COLUMNS},
+          **{c: WRENCH_LIMIT for c in WRENCH_COLUMNS}}
 
 _CSV_SUFFIXES = (".csv",)
 _PARQUET_SUFFIXES = (".parquet", ".pq")
 
 
-def _format(path: Path) -> str:
+def table_format(path: Path) -> str:
+    """``"csv"`` or ``"parquet"`` by the suffix; InputError for any other."""
+    path = Path(path)
     s = path.suffix.lower()
     if s in _CSV_SUFFIXES:
         return "csv"
@@ -151,7 +158,7 @@ def read_wrench_table(path: str | os.PathLike, require_wrench: bool = True) -> p
     that name (e.g. ``assets/data/coupled.parquet``).
     """
     path = locate(path)
-    fmt = _format(path)
+    fmt = table_format(path)
     if not path.is_file():
         raise InputError(f"wrench table '{path}' does not exist")
     df, rows = _read_csv(path) if fmt == "csv" else _read_parquet(path)
@@ -212,6 +219,14 @@ def _numeric_column(col: pd.Series, name: str, where: str, rows: _Rows) -> pd.Se
             what = f"{values[i]} (values must be finite)"
         more = f" ({len(idx) - 1} more bad value(s) in this column)" if len(idx) > 1 else ""
         raise InputError(f"{where}: column '{name}', {rows(i)}: {what}{more}")
+    limit = LIMITS.get(name, math.inf)
+    big = np.abs(values) > limit
+    if big.any():
+        idx = np.flatnonzero(big)
+        i = int(idx[0])
+        more = f" ({len(idx) - 1} more such value(s) in this column)" if len(idx) > 1 else ""
+        raise InputError(f"{where}: column '{name}', {rows(i)}: {values[i]:g} is beyond the physical bound "
+                         f"+/-{limit:g} (values must fit the simulator's float32 arithmetic){more}")
     return pd.Series(values, index=col.index, name=name, dtype=np.float64)
 
 
@@ -251,7 +266,7 @@ def write_wrench_table(df: pd.DataFrame, path: str | os.PathLike) -> Path:
     written at full precision (``repr``), so reading back gives the same float64 values.
     """
     path = Path(path)
-    fmt = _format(path)
+    fmt = table_format(path)
     clean = validate_wrench_table(df, source=f"table for {path}")
     order = list(REQUIRED_COLUMNS) + [c for c in clean.columns if c not in REQUIRED_COLUMNS]
     clean = clean[order]
