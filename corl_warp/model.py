@@ -152,11 +152,6 @@ def load_model(path: str | Path) -> HydroModel:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise InputError(f"{path}: not valid TOML: {e}") from None
-    if not doc.get("effect"):
-        raise InputError(f"{path}: no [[effect]] table: a model file names at least one effect "
-                         f"(docs/spec/effects.md)" + ("; the file is empty" if not text.strip() else ""))
-    if not isinstance(doc.get("description", ""), str):
-        raise InputError(f"{path}: 'description' must be a string")
     line = _line_index(text)
 
     def at(k: int | None, key: str | None = None) -> str:
@@ -166,6 +161,8 @@ def load_model(path: str | Path) -> HydroModel:
     for key in doc:
         if key not in TOP_LEVEL_KEYS:
             raise InputError(f"{at(None, key)}: unknown key '{key}' (allowed: {', '.join(TOP_LEVEL_KEYS)})")
+    if not isinstance(doc.get("description", ""), str):
+        raise InputError(f"{at(None, 'description')}: 'description' must be a string")
     vname = doc.get("vehicle", str(REFERENCE_VEHICLE))
     if not isinstance(vname, str):
         raise InputError(f"{at(None, 'vehicle')}: 'vehicle' must be a path string")
@@ -174,6 +171,9 @@ def load_model(path: str | Path) -> HydroModel:
     except InputError as e:
         raise InputError(f"{at(None, 'vehicle')}: {e}") from None
     vehicle = load_vehicle(vpath)
+    if not doc.get("effect"):
+        raise InputError(f"{path}: no [[effect]] table: a model file names at least one effect "
+                         f"(docs/spec/effects.md)" + ("; the file is empty" if not text.strip() else ""))
     raw_effects = doc.get("effect", [])
     if not isinstance(raw_effects, list):
         raise InputError(f"{path}: 'effect' must be an array of tables ([[effect]])")

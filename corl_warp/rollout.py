@@ -53,21 +53,43 @@ def log_frame(times: np.ndarray, states: np.ndarray, commands: np.ndarray, trial
 
 
 def read_commands(path, num_thrusters: int) -> tuple[np.ndarray, np.ndarray]:
-    """A command sequence: columns t, cmd0..cmd{T-1}; t strictly increasing; commands in [-1, 1]."""
+    """A command sequence: columns t, cmd0..cmd{T-1} (exactly one per thruster); t strictly increasing;
+    commands in [-1, 1]. Errors name the file, the row and the column."""
+    import re
     from pathlib import Path
+
+    from .io.validate import TIME_LIMIT
 
     path = Path(path)
     if not path.is_file():
-        raise InputError(f"command file '{path}' does not exist")
+        raise InputError(f"command file '{path}' " + ("is a folder" if path.is_dir() else "does not exist"))
     try:
-        df = pd.read_parquet(path) if path.suffix in (".parquet", ".pq") else pd.read_csv(path, skipinitialspace=True)
-    except Exception as e:
-        raise InputError(f"{path}: cannot be read: {e}") from e
+        if path.suffix.lower() in (".parquet", ".pq"):
+            df = pd.read_parquet(path)
+            names = [str(c).strip() for c in df.columns]
+        else:
+            import csv
+
+            with open(path, newline="", encoding="utf-8-sig") as f:
+                names = [h.strip() for h in (next(csv.reader(f), None) or [])]
+            df = pd.read_csv(path, skipinitialspace=True, encoding="utf-8-sig", dtype=str, keep_default_na=False)
+    except Exception as e:  # parser and decoding errors: at the boundary, with the file
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise InputError(f"{path}: cannot be read as a command table ({first})") from None
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:  # (pandas would rename the second 't' to 't.1')
+        raise InputError(f"{path}: column(s) {', '.join(repr(d) for d in dup)} appear more than once in the header")
+    df.columns = [str(c).strip() for c in df.columns]
+    names = list(df.columns)
     cols = ["t"] + [f"cmd{j}" for j in range(num_thrusters)]
     missing = [c for c in cols if c not in df.columns]
     if missing:
         raise InputError(f"{path}: missing column(s) {', '.join(missing)} (the vehicle has {num_thrusters} thrusters; "
-                         f"columns found: {', '.join(map(str, df.columns))})")
+                         f"columns found: {', '.join(names)})")
+    extra = [c for c in names if re.fullmatch(r"cmd\d+", c) and c not in cols]
+    if extra:
+        raise InputError(f"{path}: column(s) {', '.join(extra)} name thrusters the vehicle does not have (it has "
+                         f"{num_thrusters}: cmd0..cmd{num_thrusters - 1})")
     if len(df) == 0:
         raise InputError(f"{path}: no data rows")
     values = df[cols].apply(pd.to_numeric, errors="coerce").to_numpy(dtype=np.float64)
@@ -76,6 +98,9 @@ def read_commands(path, num_thrusters: int) -> tuple[np.ndarray, np.ndarray]:
         r, c = np.argwhere(bad)[0]
         raise InputError(f"{path}: row {r + 1}, column '{cols[c]}': not a finite number ({df[cols[c]].iloc[r]!r})")
     t, cmd = values[:, 0], values[:, 1:]
+    if np.any(np.abs(t) > TIME_LIMIT):
+        r = int(np.argmax(np.abs(t) > TIME_LIMIT))
+        raise InputError(f"{path}: row {r + 1}, column 't': {t[r]:g} s is beyond +/-{TIME_LIMIT:g} s")
     step = np.diff(t)
     if np.any(step <= 0):
         r = int(np.argmax(step <= 0)) + 2
@@ -84,14 +109,23 @@ def read_commands(path, num_thrusters: int) -> tuple[np.ndarray, np.ndarray]:
     if out.any():
         r, c = np.argwhere(out)[0]
         raise InputError(f"{path}: row {r + 1}, column 'cmd{c}': command {cmd[r, c]} outside [-1, 1]")
-    return t, cmd
+    return t, np.clip(cmd, -1.0, 1.0)
 
 
 def simulate_commands(model: HydroModel, t_cmd: np.ndarray, cmd: np.ndarray, dt: float = 0.02, substeps: int = 2,
                       duration: float | None = None, device=None, x0: np.ndarray | None = None) -> pd.DataFrame:
-    """One vehicle from rest at the origin (or ``x0``) under a command sequence; the trajectory as a log."""
-    duration = float(t_cmd[-1] if duration is None else duration)
-    k_steps = int(round(duration / dt))
+    """One vehicle from rest at the origin (or ``x0``) under a command sequence; the trajectory as a log.
+
+    The log starts at the first command's time ``t_cmd[0]`` and lasts ``duration`` [s] (default: until
+    the last command's time, ``t_cmd[-1] - t_cmd[0]``), one row per ``dt``."""
+    from .io.validate import check_steps
+
+    t_cmd = np.asarray(t_cmd, dtype=np.float64)
+    span = float(t_cmd[-1] - t_cmd[0])
+    if duration is None and span <= 0:
+        raise InputError("the commands span no time (a single row): give a duration")
+    duration = span if duration is None else float(duration)
+    k_steps = check_steps(duration, dt)
     times = dt * np.arange(k_steps + 1)
     commands = zoh_commands(t_cmd - t_cmd[0], cmd, times)
     sim = Simulator(model, num_worlds=1, device=device, dt=dt, substeps=substeps)

@@ -49,6 +49,11 @@ def drag_errors(table: pd.DataFrame, models: dict[str, HydroModel], device=None)
     rows, per_row, oor = [], {}, {}
     for name, model in models.items():
         w, oor[name] = model_wrench(model, nu, device)
+        if not np.isfinite(w).all():  # never a NaN in the table: name the first row the model cannot evaluate
+            from ..errors import InputError
+
+            raise InputError(f"model '{name}': the wrench is not finite at table row "
+                             f"{int(np.argmax(~np.isfinite(w).all(axis=1))) + 1}")
         err = np.stack([np.linalg.norm(w[:, :3] - ref[:, :3], axis=1), np.linalg.norm(w[:, 3:] - ref[:, 3:], axis=1)],
                        axis=1)
         per_row[name] = err

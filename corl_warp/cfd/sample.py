@@ -69,9 +69,15 @@ def sample_wrench_table(model: HydroModel, kind: str, n: int, out: str | Path, s
     partial = out.with_name(out.name + ".partial.npz")
     done = np.zeros((0, 6))
     if partial.is_file():
-        with np.load(partial) as z:
-            if str(z["key"]) == key:
-                done = z["wrench"]
+        import zipfile
+
+        try:  # a partial file from another run, truncated or corrupt is ignored (and replaced)
+            with np.load(partial, allow_pickle=False) as z:
+                w = np.asarray(z["wrench"], dtype=np.float64)
+                if str(z["key"]) == key and w.ndim == 2 and w.shape[1] == 6 and len(w) <= n and np.isfinite(w).all():
+                    done = w
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+            pass
     size = min(chunk, n)
     sim = Simulator(model, num_worlds=size, device=device, check_every=0)
     bar = tqdm(total=n, initial=len(done), desc=f"{kind} wrench table", unit="row", disable=not progress)

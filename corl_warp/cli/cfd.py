@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from ..assets import HULL_DRAG_MODEL, asset_name
+from ..io.validate import RATE_LIMIT, SPEED_LIMIT, nonneg_int, number, positive_int
 
 DEFAULT_MODEL = asset_name(HULL_DRAG_MODEL)
 
@@ -12,21 +13,26 @@ def register(sub) -> None:
     s = p.add_subparsers(dest="cfd_command", metavar="SUBCOMMAND")
     q = s.add_parser("sample", help="sample body velocities and write the model's hydrodynamic wrench table")
     q.add_argument("--kind", required=True, choices=("linear", "angular", "coupled"))
-    q.add_argument("--n", type=int, required=True, help="rows")
+    q.add_argument("--n", type=number(int, 1, 10 ** 8), required=True, help="rows (1 to 1e8)")
     q.add_argument("--out", required=True, help="table to write (.csv or .parquet)")
     q.add_argument("--model", default=DEFAULT_MODEL, help=f"model file (default {DEFAULT_MODEL}: hull_drag)")
-    q.add_argument("--seed", type=int, default=0)
-    q.add_argument("--max-lin", type=float, default=1.0, help="|u|,|v|,|w| bound [m/s] (default 1.0)")
-    q.add_argument("--max-ang", type=float, default=1.5, help="|p|,|q|,|r| bound [rad/s] (default 1.5)")
-    q.add_argument("--chunk", type=int, default=8192, help="rows per simulator batch")
+    q.add_argument("--seed", type=nonneg_int, default=0)
+    q.add_argument("--max-lin", type=number(float, 0, SPEED_LIMIT, lo_open=True), default=1.0, help="|u|,|v|,|w| bound [m/s] (default 1.0)")
+    q.add_argument("--max-ang", type=number(float, 0, RATE_LIMIT, lo_open=True), default=1.5, help="|p|,|q|,|r| bound [rad/s] (default 1.5)")
+    q.add_argument("--chunk", type=positive_int, default=8192, help="rows per simulator batch")
     q.set_defaults(func=run_sample)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
 def run_sample(args) -> int:
     from ..cfd.sample import sample_wrench_table
+    from ..io.outputs import check_outputs
+    from ..io.tables import table_format
     from ..model import load_model
 
+    table_format(args.out)
+    check_outputs(files={"--out": args.out, "--out (its resume file)": f"{args.out}.partial.npz"},
+                  inputs={"--model": args.model})
     model = load_model(args.model)
     try:
         sample_wrench_table(model, args.kind, args.n, args.out, seed=args.seed, max_lin=args.max_lin,

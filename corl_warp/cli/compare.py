@@ -9,6 +9,8 @@ them are computed).
 
 from __future__ import annotations
 
+from ..io.validate import nonneg_int, positive_float, positive_int
+
 __all__ = ["register"]
 
 
@@ -22,21 +24,24 @@ def register(subparsers) -> None:
     p.add_argument("--horizon", default="1.0",
                    help="prediction window [s] from each measured start; 'step' (one row) or 'trial' (default 1.0)")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for compare.json, traces.png, errors.png")
-    p.add_argument("--dt", type=float, default=None,
+    p.add_argument("--dt", type=positive_float, default=None,
                    help="simulator step [s] (default: the log step when uniform, else 0.01 with ZOH resampling)")
-    p.add_argument("--substeps", type=int, default=None,
+    p.add_argument("--substeps", type=positive_int, default=None,
                    help="physics substeps per step (default: 2, more to keep the substep <= 0.01 s)")
-    p.add_argument("--sg-window", type=int, default=15, help="Savitzky-Golay window [samples, odd] (default 15)")
-    p.add_argument("--sg-order", type=int, default=3, help="Savitzky-Golay order (default 3)")
-    p.add_argument("--plot-trials", type=int, default=2, help="trials drawn in traces.png (default 2)")
-    p.add_argument("--max-gap", type=float, default=1.0, help="largest time step inside a trial [s] (default 1.0)")
+    p.add_argument("--sg-window", type=positive_int, default=15, help="Savitzky-Golay window [samples, odd] (default 15)")
+    p.add_argument("--sg-order", type=nonneg_int, default=3, help="Savitzky-Golay order (default 3)")
+    p.add_argument("--plot-trials", type=positive_int, default=2, help="trials drawn in traces.png (default 2)")
+    p.add_argument("--max-gap", type=positive_float, default=1.0, help="largest time step inside a trial [s] (default 1.0)")
     p.set_defaults(func=_compare)
 
 
 def _compare(args) -> int:
+    from ..io.outputs import check_outputs
     from ..sysid.compare import compare_models, write_comparison
     from ..sysid.replay import parse_horizon
 
+    check_outputs(dirs={"--out": (args.out, ["compare.json", "traces.png", "errors.png"])},
+                  inputs={"LOG": args.logs, "--model": args.model})
     comp = compare_models(args.logs, args.model, parse_horizon(args.horizon), dt=args.dt, substeps=args.substeps,
                           sg_window=args.sg_window, sg_order=args.sg_order, device=args.device,
                           max_gap=args.max_gap)

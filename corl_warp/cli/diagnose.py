@@ -11,6 +11,8 @@ on the new model to continue. See docs/diagnosis.md.
 
 from __future__ import annotations
 
+from ..io.validate import nonneg_int, positive_float, positive_int
+
 __all__ = ["register"]
 
 
@@ -36,20 +38,20 @@ def register(subparsers) -> None:
                         "added-mass parameters)")
     p.add_argument("--candidates", default=None,
                    help="comma-separated candidate effects (default: the whole vocabulary)")
-    p.add_argument("--window", type=float, default=WINDOW,
+    p.add_argument("--window", type=positive_float, default=WINDOW,
                    help="weak-form window [s] (default %(default)s, hop half of it)")
-    p.add_argument("--folds", type=int, default=FOLDS, help="cross-validation blocks per trial (default %(default)s)")
-    p.add_argument("--replicates", type=int, default=NULL_REPLICATES,
+    p.add_argument("--folds", type=positive_int, default=FOLDS, help="cross-validation blocks per trial (default %(default)s)")
+    p.add_argument("--replicates", type=positive_int, default=NULL_REPLICATES,
                    help="null replicates of the parametric bootstrap (logs; default %(default)s)")
-    p.add_argument("--permutations", type=int, default=PERMUTATIONS,
+    p.add_argument("--permutations", type=positive_int, default=PERMUTATIONS,
                    help="permutations of the null (tables; default %(default)s)")
     p.add_argument("--horizon", default=str(HORIZON),
                    help="multiple-shooting horizon [s] of the velocity errors and the nonlinear fits "
                         "(default %(default)s)")
-    p.add_argument("--blocks", type=int, default=ADD_BLOCKS,
+    p.add_argument("--blocks", type=positive_int, default=ADD_BLOCKS,
                    help="with --add: blocks per trial, even ones to fit, odd ones held out (default %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the noise injection and the null (default 0)")
-    p.add_argument("--max-gap", type=float, default=1.0, help="largest time step inside a trial [s] (default 1.0)")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="seed of the noise injection and the null (default 0)")
+    p.add_argument("--max-gap", type=positive_float, default=1.0, help="largest time step inside a trial [s] (default 1.0)")
     p.set_defaults(func=_diagnose)
 
 
@@ -69,6 +71,11 @@ def _diagnose(args) -> int:
                              f"or best)")
         if args.table and args.add in NOT_APPLICABLE:
             raise InputError(f"--add {args.add}: {NOT_APPLICABLE[args.add]}")
+    from ..io.outputs import check_outputs
+
+    check_outputs(dirs={"--out": (args.out, ["report.json", "report.html", "*.png", "model_plus_*.toml",
+                                             "model_plus_*.fit.json"])},
+                  inputs={"LOG": args.logs, "--table": args.table, "--model": args.model})
     if args.table:
         return _table(args)
     return _logs(args)

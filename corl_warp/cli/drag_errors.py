@@ -15,8 +15,11 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from ..cfd.drag_errors import drag_errors, markdown, write_report
+    from ..io.outputs import check_outputs
     from ..io.tables import read_wrench_table
     from ..model import load_model
+
+    check_outputs(dirs={"--out": (args.out, ["drag_errors.*"])}, inputs={"--table": args.table, "--model": args.model})
 
     table = read_wrench_table(args.table)
     models = {}

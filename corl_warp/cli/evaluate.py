@@ -5,6 +5,8 @@
 
 from __future__ import annotations
 
+from ..io.validate import fraction, nonneg_float, nonneg_int, positive_int
+
 __all__ = ["register"]
 
 
@@ -16,13 +18,13 @@ def register(subparsers) -> None:
                                           "last 1 s), final errors and control effort as JSON.")
     p.add_argument("--policy", required=True, help="TorchScript policy (exported/policy.pt)")
     p.add_argument("--model", default="box", help="model file (TOML), or box | linear | sdm (default: box)")
-    p.add_argument("--episodes", type=int, default=100, help="episodes, run in parallel (default: 100)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--episodes", type=positive_int, default=100, help="episodes, run in parallel (default: 100)")
+    p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--out", default=None, help="JSON report (written atomically); printed in any case")
-    p.add_argument("--payload", type=float, default=0.0, help="payload mass at the stern [kg] (e.g. 0.907)")
-    p.add_argument("--dr-volume", type=float, default=0.0, help="buoyancy volume randomisation, fraction (default 0)")
-    p.add_argument("--dr-cob", type=float, default=0.0, help="COB randomisation radius [m] (default 0)")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--payload", type=nonneg_float, default=0.0, help="payload mass at the stern [kg] (e.g. 0.907)")
+    p.add_argument("--dr-volume", type=fraction, default=0.0, help="buoyancy volume randomisation, fraction (default 0)")
+    p.add_argument("--dr-cob", type=nonneg_float, default=0.0, help="COB randomisation radius [m] (default 0)")
+    p.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
     p.set_defaults(func=run)
 
 
@@ -32,8 +34,10 @@ def run(args) -> int:
     import torch
     import warp as wp
 
+    from ..io.outputs import check_outputs
     from ..train.evaluate import EvalConfig, evaluate
 
+    check_outputs(files={"--out": args.out}, inputs={"--policy": args.policy, "--model": args.model})
     if args.threads:
         torch.set_num_threads(args.threads)
     wp.config.log_level = wp.LOG_WARNING

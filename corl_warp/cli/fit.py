@@ -10,6 +10,8 @@ intervals, flags collinear parameters, writes the model (atomically) and FITTED.
 
 from __future__ import annotations
 
+from ..io.validate import positive_float, positive_int
+
 __all__ = ["register"]
 
 
@@ -25,26 +27,29 @@ def register(subparsers) -> None:
                    help="effect (default parameter) or effect.param to estimate; repeat, or give several "
                         "separated by commas (e.g. linear_drag,quadratic_drag current linear_drag.d_pos)")
     p.add_argument("--out", required=True, metavar="FITTED.toml", help="fitted model file (and FITTED.fit.json)")
-    p.add_argument("--window", type=float, default=WINDOW,
+    p.add_argument("--window", type=positive_float, default=WINDOW,
                    help="weak-form window [s] (default %(default)s, hop half of it)")
     p.add_argument("--horizon", default=str(HORIZON),
                    help="multiple-shooting window of the nonlinear fit [s] or 'trial' (default %(default)s)")
-    p.add_argument("--dt", type=float, default=None, help="simulator step [s] (default: the log step when uniform)")
-    p.add_argument("--substeps", type=int, default=None,
+    p.add_argument("--dt", type=positive_float, default=None, help="simulator step [s] (default: the log step when uniform)")
+    p.add_argument("--substeps", type=positive_int, default=None,
                    help="physics substeps per step (default: 2, more to keep the substep <= 0.01 s)")
-    p.add_argument("--cond-limit", type=float, default=ESTIMATE_COND_LIMIT,
+    p.add_argument("--cond-limit", type=positive_float, default=ESTIMATE_COND_LIMIT,
                    help="condition number above which parameters are flagged collinear (default %(default)g)")
-    p.add_argument("--max-nfev", type=int, default=MAX_NFEV,
+    p.add_argument("--max-nfev", type=positive_int, default=MAX_NFEV,
                    help="nonlinear fit: most function evaluations (default %(default)s)")
-    p.add_argument("--max-gap", type=float, default=1.0, help="largest time step inside a trial [s] (default 1.0)")
+    p.add_argument("--max-gap", type=positive_float, default=1.0, help="largest time step inside a trial [s] (default 1.0)")
     p.add_argument("--strict", action="store_true", help="exit with status 3 when a parameter is not identifiable")
     p.set_defaults(func=_fit)
 
 
 def _fit(args) -> int:
-    from ..sysid.fit import fit_model, parse_free, save_fit
+    from ..io.outputs import check_outputs
+    from ..sysid.fit import fit_model, parse_free, save_fit, sidecar_path
     from ..sysid.replay import parse_horizon
 
+    check_outputs(files={"--out": args.out, "--out (its .fit.json)": sidecar_path(args.out)},
+                  inputs={"LOG": args.logs, "--model": args.model})
     free = parse_free(args.free)
     result = fit_model(args.model, args.logs, free, window=args.window, horizon=parse_horizon(args.horizon),
                        dt=args.dt, substeps=args.substeps, cond_limit=args.cond_limit, device=args.device,

@@ -12,6 +12,7 @@ import argparse
 import sys
 
 from ..assets import REFERENCE_VEHICLE, asset_name
+from ..io.validate import fraction, nonneg_float, nonneg_int, positive_float, positive_int
 
 __all__ = ["register"]
 
@@ -26,17 +27,17 @@ def register(subparsers) -> None:
     t.add_argument("--out", required=True, help="SDM weights file to write (checkpoint: OUT.ckpt)")
     t.add_argument("--vehicle", default=asset_name(REFERENCE_VEHICLE),
                    help="vehicle USD the tables describe (its identity is stored in the SDM file)")
-    t.add_argument("--epochs", type=int, default=200)
-    t.add_argument("--hidden", type=int, nargs="+", default=[1024, 1024], help="hidden layer widths")
+    t.add_argument("--epochs", type=positive_int, default=200)
+    t.add_argument("--hidden", type=positive_int, nargs="+", default=[1024, 1024], help="hidden layer widths")
     t.add_argument("--activation", default="relu", choices=["relu", "tanh", "silu"])
-    t.add_argument("--lr-linear", type=float, default=2e-3)
-    t.add_argument("--lr-angular", type=float, default=2e-4)
-    t.add_argument("--batch-linear", type=int, default=64)
-    t.add_argument("--batch-angular", type=int, default=32)
-    t.add_argument("--weight-decay", type=float, default=0.0)
-    t.add_argument("--val-fraction", type=float, default=0.1)
-    t.add_argument("--test-fraction", type=float, default=0.1)
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--lr-linear", type=positive_float, default=2e-3)
+    t.add_argument("--lr-angular", type=positive_float, default=2e-4)
+    t.add_argument("--batch-linear", type=positive_int, default=64)
+    t.add_argument("--batch-angular", type=positive_int, default=32)
+    t.add_argument("--weight-decay", type=nonneg_float, default=0.0)
+    t.add_argument("--val-fraction", type=fraction, default=0.1)
+    t.add_argument("--test-fraction", type=fraction, default=0.1)
+    t.add_argument("--seed", type=nonneg_int, default=0)
     t.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint and start over")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(func=_train)
@@ -44,10 +45,17 @@ def register(subparsers) -> None:
 
 
 def _train(args) -> int:
+    from ..errors import InputError
+    from ..io.outputs import check_outputs
     from ..sdm.file import vehicle_identity
     from ..sdm.train import SDMTrainConfig, checkpoint_path, train_sdm
     from ..vehicle import load_vehicle
 
+    check_outputs(files={"--out": args.out, "--out (its checkpoint)": checkpoint_path(args.out)},
+                  inputs={"--linear": args.linear, "--angular": args.angular, "--vehicle": args.vehicle})
+    if args.val_fraction + args.test_fraction >= 0.9:
+        raise InputError(f"--val-fraction + --test-fraction must leave at least 10% of the rows for training, "
+                         f"got {args.val_fraction} + {args.test_fraction}")
     vehicle = vehicle_identity(load_vehicle(args.vehicle))
     cfg = SDMTrainConfig(
         hidden=tuple(args.hidden), activation=args.activation, epochs=args.epochs,

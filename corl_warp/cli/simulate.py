@@ -4,15 +4,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..io.validate import positive_float, positive_int
+
 
 def register(sub) -> None:
     p = sub.add_parser("simulate", help="run one vehicle from rest under a command sequence; write a trajectory log")
     p.add_argument("--model", required=True, help="model file (TOML)")
-    p.add_argument("--commands", required=True, help="CSV/Parquet with columns t, cmd0..cmd5 (held until the next row)")
+    p.add_argument("--commands", required=True,
+                   help="CSV/Parquet with columns t, cmd0..cmdK, one per thruster (held until the next row)")
     p.add_argument("--out", required=True, help="trajectory log to write (CSV or Parquet)")
-    p.add_argument("--dt", type=float, default=0.02, help="control/log step [s] (default 0.02)")
-    p.add_argument("--substeps", type=int, default=2, help="physics substeps per step (default 2)")
-    p.add_argument("--duration", type=float, default=None, help="[s] (default: the last command time)")
+    p.add_argument("--dt", type=positive_float, default=0.02, help="control/log step [s] (default 0.02)")
+    p.add_argument("--substeps", type=positive_int, default=2, help="physics substeps per step (default 2)")
+    p.add_argument("--duration", type=positive_float, default=None,
+                   help="[s] from the first command's time (default: until the last command's time)")
     p.set_defaults(func=run_simulate)
 
     p = sub.add_parser("wrench", help="evaluate the model's hydrodynamic wrench at a table's body velocities")
@@ -27,11 +31,13 @@ def _device(args):
 
 
 def run_simulate(args) -> int:
-
-    from ..io.logs import write_log
+    from ..io.logs import log_format, write_log
+    from ..io.outputs import check_outputs
     from ..model import load_model
     from ..rollout import read_commands, simulate_commands
 
+    log_format(args.out)
+    check_outputs(files={"--out": args.out}, inputs={"--model": args.model, "--commands": args.commands})
     model = load_model(args.model)
     t, cmd = read_commands(args.commands, model.vehicle.num_thrusters)
     log = simulate_commands(model, t, cmd, dt=args.dt, substeps=args.substeps, duration=args.duration,
@@ -46,16 +52,25 @@ def run_simulate(args) -> int:
 def run_wrench(args) -> int:
     import numpy as np
 
-    from ..io.tables import VELOCITY_COLUMNS, WRENCH_COLUMNS, read_wrench_table
-    from ..model import load_model
     from ..io.atomic import write_frame
+    from ..io.outputs import check_outputs
+    from ..io.tables import VELOCITY_COLUMNS, WRENCH_COLUMNS, read_wrench_table, table_format
+    from ..model import load_model
     from ..simulator import Simulator
 
+    table_format(args.out)
+    check_outputs(files={"--out": args.out}, inputs={"--model": args.model, "--table": args.table})
     model = load_model(args.model)
     table = read_wrench_table(args.table, require_wrench=False)
     nu = table[list(VELOCITY_COLUMNS)].to_numpy(dtype=np.float32)
     sim = Simulator(model, num_worlds=len(nu), device=_device(args), check_every=0)
     wrench = sim.hydro_wrench(nu)
+    bad = ~np.isfinite(wrench).all(axis=1)
+    if bad.any():  # never a NaN written: name the first row the model cannot evaluate
+        from ..errors import InputError
+
+        raise InputError(f"{args.table}: row {int(np.argmax(bad)) + 1}: the model's wrench is not finite at "
+                         f"this velocity ({int(bad.sum())} such row(s)); nothing written")
     out = table.copy()
     for k, c in enumerate(WRENCH_COLUMNS):
         out[c] = wrench[:, k]

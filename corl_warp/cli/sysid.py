@@ -10,8 +10,10 @@ writes a model file (vehicle, buoyancy, linear_drag) that the simulator loads.
 from __future__ import annotations
 
 import argparse
+import math
 
 from ..assets import REFERENCE_VEHICLE, asset_name
+from ..io.validate import PARAM_LIMIT, fraction, nonneg_float, positive_float
 
 __all__ = ["register"]
 
@@ -23,6 +25,8 @@ def _six(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"expected 6 numbers, got '{text}'") from None
     if len(values) != 6:
         raise argparse.ArgumentTypeError(f"expected 6 numbers, got {len(values)}")
+    if not all(math.isfinite(v) and abs(v) <= PARAM_LIMIT for v in values):
+        raise argparse.ArgumentTypeError(f"expected 6 finite numbers within +/-{PARAM_LIMIT:g}, got '{text}'")
     return values
 
 
@@ -41,11 +45,11 @@ def register(subparsers) -> None:
     c.add_argument("--out", required=True, metavar="LINEAR.toml", help="model file to write")
     c.add_argument("--added-mass", type=_six, default=None, metavar="M6",
                    help="6 added masses [kg x3, kg m^2 x3] added to the mass and inertia diagonal, e.g. '5,8,20,0,0,0'")
-    c.add_argument("--dead-band", type=float, default=None,
+    c.add_argument("--dead-band", type=fraction, default=None,
                    help="a row coasts when every |command| is at most this (default: the vehicle's thruster dead bands)")
-    c.add_argument("--fill", type=float, default=None,
+    c.add_argument("--fill", type=nonneg_float, default=None,
                    help="coefficient for axes/directions without trials (default: missing trials are an error)")
-    c.add_argument("--max-gap", type=float, default=1.0, help="largest time step inside a trial [s] (default 1.0)")
+    c.add_argument("--max-gap", type=positive_float, default=1.0, help="largest time step inside a trial [s] (default 1.0)")
     c.add_argument("--no-bias", action="store_true", help="do not estimate the heave buoyancy bias (hold it at 0)")
     c.add_argument("--fixed-v0", action="store_true",
                    help="take each trial's first coasting sample as the exact initial velocity (default: estimate it)")
@@ -56,8 +60,10 @@ def register(subparsers) -> None:
 
 
 def _coastdown(args) -> int:
+    from ..io.outputs import check_outputs
     from ..sysid.coastdown import AXES, fit_coastdown, write_model_toml
 
+    check_outputs(files={"--out": args.out}, inputs={"LOG": args.logs, "--vehicle": args.vehicle})
     result = fit_coastdown(args.logs, args.vehicle, added_mass=args.added_mass, dead_band=args.dead_band,
                            fill=args.fill, fit_bias=not args.no_bias, fit_v0=not args.fixed_v0,
                            max_gap=args.max_gap)

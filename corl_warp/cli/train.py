@@ -58,6 +58,7 @@ OPTIONS = (
 
 
 def _add_option(p, flag: str, path: str, kw: dict, help_text: str, types: dict, defaults) -> None:
+    from ..io.validate import number, positive_int
     from ..train.config import get_field
 
     t = types[path]
@@ -71,17 +72,14 @@ def _add_option(p, flag: str, path: str, kw: dict, help_text: str, types: dict, 
     if t is bool:
         kw["action"] = argparse.BooleanOptionalAction
     elif typing.get_origin(t) is tuple:
-        kw.update(type=int, nargs="+")
-    elif optional and t is float:
-        kw["type"] = lambda s: None if s.lower() == "none" else float(s)
-    elif optional and t is int:
-        kw["type"] = lambda s: None if s.lower() == "none" else int(s)
-    elif t in (int, float):
-        kw["type"] = t
+        kw.update(type=positive_int, nargs="+")
+    elif t in (int, float):  # finite numbers; whole numbers for counts (ranges: TrainConfig.validate)
+        kw["type"] = number(t, none=optional)
     p.add_argument(flag, **kw)
 
 
 def register(subparsers) -> None:
+    from ..io.validate import positive_int
     from ..train.config import TrainConfig, config_fields
 
     p = subparsers.add_parser("train", help="train a pose controller with PPO (rsl-rl)",
@@ -93,7 +91,7 @@ def register(subparsers) -> None:
         _add_option(p, flag, path, kw, help_text, types, defaults)
     p.add_argument("--set", nargs="+", default=[], metavar="PATH=VALUE",
                    help="set any TrainConfig field, e.g. ppo.desired_kl=0.02 env.spawn_radius=3 (applied last)")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (1 is best on a shared machine)")
+    p.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads (1 is best on a shared machine)")
     p.set_defaults(func=run)
 
 
@@ -108,24 +106,25 @@ def config_from_args(args):
     return apply_overrides(cfg, args.set)
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
-
-
 def run(args) -> int:
-    import signal
-
     import torch
     import warp as wp
 
+    from ..io.outputs import check_outputs
+    from ..train.config import DRAG_MODELS
     from ..train.runner import train
 
     if args.threads:
         torch.set_num_threads(args.threads)
     wp.config.log_level = wp.LOG_WARNING
-    # SIGTERM (a scheduler's stop) saves a checkpoint as Ctrl-C does
-    signal.signal(signal.SIGTERM, _interrupt)
-    result = train(config_from_args(args))
+    # SIGTERM (a scheduler's stop) saves a checkpoint as Ctrl-C does (corl_warp.cli.main makes it a KeyboardInterrupt)
+    cfg = config_from_args(args)
+    cfg.validate()
+    # (the folder may hold the --model and --resume files of an earlier run: model.toml is then not rewritten,
+    # checkpoints get new iteration numbers)
+    check_outputs(dirs={"--out": (cfg.out, ["config.json"])},
+                  inputs={"--model": cfg.model if cfg.model not in DRAG_MODELS else None, "--resume": cfg.resume})
+    result = train(cfg)
     if result.history:
         h = result.history
         per_it = sum(r["collect_s"] + r["learn_s"] for r in h) / len(h)

@@ -11,6 +11,8 @@ All trials of one call run as parallel worlds; logs (docs/spec/data-formats.md) 
 
 from __future__ import annotations
 
+from ..io.validate import nonneg_float, nonneg_int, positive_float, positive_int
+
 __all__ = ["register"]
 
 
@@ -20,9 +22,9 @@ def _common(p) -> None:
                    help="sensor noise: realistic (5 mm, 5 mm/s, 3 mrad/s, 2 mrad), none, or a scale "
                         "(default realistic)")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the logs and trials.json")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--dt", type=float, default=0.02, help="control and log step [s] (default 0.02)")
-    p.add_argument("--substeps", type=int, default=2, help="physics substeps per step (default 2)")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="random seed (default 0)")
+    p.add_argument("--dt", type=positive_float, default=0.02, help="control and log step [s] (default 0.02)")
+    p.add_argument("--substeps", type=positive_int, default=2, help="physics substeps per step (default 2)")
     p.add_argument("--format", choices=("csv", "parquet"), default="csv", help="log format (default csv)")
 
 
@@ -35,21 +37,21 @@ def register(subparsers) -> None:
     c = sub.add_parser("coastdown", help="drive along one axis, cut thrust, drift to rest (the paper's protocol)")
     _common(c)
     c.add_argument("--axes", default="u,v,w,p,q,r", help="body axes, comma separated (default u,v,w,p,q,r)")
-    c.add_argument("--n-per-direction", type=int, default=10, help="trials per axis and direction (default 10)")
-    c.add_argument("--speeds", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+    c.add_argument("--n-per-direction", type=positive_int, default=10, help="trials per axis and direction (default 10)")
+    c.add_argument("--speeds", type=positive_float, nargs=2, default=None, metavar=("LO", "HI"),
                    help="translational start speeds [m/s] (default 0.2 1.0)")
-    c.add_argument("--rates", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+    c.add_argument("--rates", type=positive_float, nargs=2, default=None, metavar=("LO", "HI"),
                    help="rotational start rates [rad/s] (default 0.3 1.2)")
-    c.add_argument("--drive", type=float, default=6.0, help="drive time [s] (default 6)")
-    c.add_argument("--coast", type=float, default=8.0, help="coast time [s] (default 8)")
+    c.add_argument("--drive", type=positive_float, default=6.0, help="drive time [s] (default 6)")
+    c.add_argument("--coast", type=positive_float, default=8.0, help="coast time [s] (default 8)")
     c.set_defaults(func=_coastdown)
 
     e = sub.add_parser("excitation", help="random steps or multisines of the body wrench on all thrusters")
     _common(e)
-    e.add_argument("--n-trials", type=int, default=4, help="trials (default 4)")
-    e.add_argument("--duration", type=float, default=30.0, help="trial length [s] (default 30)")
+    e.add_argument("--n-trials", type=positive_int, default=4, help="trials (default 4)")
+    e.add_argument("--duration", type=positive_float, default=30.0, help="trial length [s] (default 30)")
     e.add_argument("--kind", choices=("steps", "multisine", "mixed"), default="steps", help="signal (default steps)")
-    e.add_argument("--amplitude", type=float, default=1.0, help="wrench scale (default 1)")
+    e.add_argument("--amplitude", type=nonneg_float, default=1.0, help="wrench scale (default 1)")
     e.set_defaults(func=_excitation)
 
 
@@ -58,6 +60,13 @@ def _manifest(args, kind: str, **extra) -> dict:
 
     return {"kind": kind, "model": str(Path(args.model).resolve()), "noise": args.noise, "seed": args.seed,
             "dt": args.dt, "substeps": args.substeps, **extra}
+
+
+def _check(args) -> None:
+    from ..io.outputs import check_outputs
+
+    check_outputs(dirs={"--out": (args.out, ["coastdown_*", "excitation.*", "trials.json"])},
+                  inputs={"--model": args.model})
 
 
 def _report(paths, logs) -> None:
@@ -69,6 +78,7 @@ def _coastdown(args) -> int:
     from ..model import load_model
     from ..sysid.trials import ROT_SPEEDS, TRANS_SPEEDS, coastdown_trials, write_trials
 
+    _check(args)
     model = load_model(args.model)
     speeds = tuple(args.speeds) if args.speeds else TRANS_SPEEDS
     rates = tuple(args.rates) if args.rates else ROT_SPEEDS
@@ -86,6 +96,7 @@ def _excitation(args) -> int:
     from ..model import load_model
     from ..sysid.trials import excitation_trials, write_trials
 
+    _check(args)
     model = load_model(args.model)
     logs = excitation_trials(model, args.n_trials, args.duration, kind=args.kind, amplitude=args.amplitude,
                              noise=args.noise, seed=args.seed, dt=args.dt, substeps=args.substeps,

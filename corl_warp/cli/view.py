@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import math
 
+from ..io.validate import finite_float, nonneg_float, port, positive_float
+
 
 def register(sub) -> None:
     p = sub.add_parser("view", help="browser viewer: replay logs, fly by hand, or fly a mission with a policy",
@@ -25,11 +27,11 @@ def register(sub) -> None:
     p.add_argument("--scene", default=None, help="reef, tank, none, or a scene USD (default: tank for the tank "
                    "pattern, else reef)")
     p.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1, this machine only)")
-    p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080; 0: any free port)")
-    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (scripted runs)")
-    p.add_argument("--fps", type=float, default=30.0, help="replay frame rate cap (0: as fast as possible)")
-    p.add_argument("--speed", type=float, default=1.0, help="live modes: simulated seconds per wall second")
-    p.add_argument("--start", type=float, default=0.0, help="replay: start at this log time [s]")
+    p.add_argument("--port", type=port, default=8080, help="TCP port (default 8080; 0: any free port)")
+    p.add_argument("--duration", type=positive_float, default=None, help="stop after this many seconds (scripted runs)")
+    p.add_argument("--fps", type=nonneg_float, default=30.0, help="replay frame rate cap (0: as fast as possible)")
+    p.add_argument("--speed", type=positive_float, default=1.0, help="live modes: simulated seconds per wall second")
+    p.add_argument("--start", type=finite_float, default=0.0, help="replay: start at this log time [s]")
     p.add_argument("--commands", help="manual: initial slider values, comma-separated, e.g. 0.4,0.4,0,0,0,0")
     p.add_argument("--once", action="store_true", help="policy: fly the mission once (default: repeat)")
     p.set_defaults(func=run_view)
@@ -104,6 +106,8 @@ def _dispatch(args, scene, pattern) -> int:
                 cmds = [float(c) for c in args.commands.split(",")]
             except ValueError:
                 raise InputError(f"--commands must be comma-separated numbers, got '{args.commands}'") from None
+            if not all(math.isfinite(c) and abs(c) <= 1.0 for c in cmds):
+                raise InputError(f"--commands must be numbers in [-1, 1], got '{args.commands}'")
         stats = run_manual(args.model, scene=scene, pattern=pattern, device=args.device, commands=cmds, **common)
         print(f"simulated {stats['sim_time']:.1f} s in {stats['seconds']:.1f} s")
     else:

@@ -117,15 +117,30 @@ def _file_hash(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
 
 
+def _read_cache(cache: Path, key: str, grid: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """The grids of a cache file made for ``key`` and ``grid``, or None: a stale, truncated or corrupt
+    file (or one holding anything but plain arrays) is rebuilt, never trusted."""
+    import zipfile
+
+    try:
+        with np.load(cache, allow_pickle=False) as z:
+            lin, ang = z["lin"], z["ang"]
+            ok = (str(z["key"]) == key and lin.shape == ang.shape == (grid ** 3, 6)
+                  and lin.dtype == ang.dtype == np.float32 and np.isfinite(lin).all() and np.isfinite(ang).all())
+            return (lin, ang) if ok else None
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        return None
+
+
 def baked_grids(folded, grid: int) -> tuple[np.ndarray, np.ndarray]:
     """Baked grids, cached beside the weights file as ``<file>.bake<grid>.npz`` (keyed by its hash)."""
     path = folded.path
     cache = path.with_name(f"{path.name}.bake{grid}.npz") if path is not None else None
     key = _file_hash(path) if path is not None else ""
     if cache is not None and cache.is_file():
-        with np.load(cache) as z:
-            if str(z["key"]) == key and z["lin"].shape == (grid ** 3, 6):
-                return z["lin"], z["ang"]
+        cached = _read_cache(cache, key, grid)
+        if cached is not None:
+            return cached
     lin, ang = bake_sdm(folded, grid)
     if cache is not None:
         try:

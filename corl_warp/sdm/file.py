@@ -38,6 +38,8 @@ import torch
 
 from ..errors import InputError
 from ..io.atomic import atomic_path
+from ..io.torchfile import load_tensors
+from ..io.validate import RATE_LIMIT, SPEED_LIMIT, WRENCH_LIMIT
 from .model import ACTIVATIONS, INPUTS, NETS, OUTPUTS, SurrogateDragModel
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "UNITS", "FRAME", "save_sdm", "load_sdm", "vehicle_identity",
@@ -112,14 +114,20 @@ def _get(md: dict, dotted: str, where: str):
     return cur
 
 
-def _floats(md: dict, dotted: str, n: int, where: str, positive: bool = False) -> list[float]:
+STD_MIN = 1e-9  # smallest normalisation std (training floors them at 1e-8): 1/std must stay small in float32
+
+
+def _floats(md: dict, dotted: str, n: int, where: str, positive: bool = False,
+            limit: float = WRENCH_LIMIT) -> list[float]:
     v = _get(md, dotted, where)
     ok = isinstance(v, (list, tuple)) and len(v) == n and all(
         isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
     if not ok:
         raise InputError(f"{where}: metadata field '{dotted}' must be a list of {n} finite numbers, got {v!r}")
-    if positive and not all(x > 0 for x in v):
-        raise InputError(f"{where}: metadata field '{dotted}' must be positive, got {v!r}")
+    if positive and not all(x >= STD_MIN for x in v):
+        raise InputError(f"{where}: metadata field '{dotted}' must be positive (at least {STD_MIN:g}), got {v!r}")
+    if not all(abs(x) <= limit for x in v):
+        raise InputError(f"{where}: metadata field '{dotted}' must lie within +/-{limit:g}, got {v!r}")
     return [float(x) for x in v]
 
 
@@ -157,12 +165,13 @@ def check_metadata(md: Any, where: str = "<SDM>") -> dict:
         hidden = _get(md, f"{p}.hidden", where)
         if not (isinstance(hidden, list) and hidden and all(isinstance(h, int) and h > 0 for h in hidden)):
             raise InputError(f"{where}: metadata field '{p}.hidden' must be a list of positive integers, got {hidden!r}")
-        _floats(md, f"{p}.in_mean", 3, where)
-        _floats(md, f"{p}.in_std", 3, where, positive=True)
+        vlim = SPEED_LIMIT if net == "lin" else RATE_LIMIT
+        _floats(md, f"{p}.in_mean", 3, where, limit=vlim)
+        _floats(md, f"{p}.in_std", 3, where, positive=True, limit=vlim)
         _floats(md, f"{p}.out_mean", 6, where)
         _floats(md, f"{p}.out_std", 6, where, positive=True)
-        lo = _floats(md, f"{p}.training_range.min", 3, where)
-        hi = _floats(md, f"{p}.training_range.max", 3, where)
+        lo = _floats(md, f"{p}.training_range.min", 3, where, limit=vlim)
+        hi = _floats(md, f"{p}.training_range.max", 3, where, limit=vlim)
         if any(a > b for a, b in zip(lo, hi)):
             raise InputError(f"{where}: metadata field '{p}.training_range' has min > max ({lo} vs {hi})")
         sha = _get(md, f"{p}.dataset.sha256", where)
@@ -192,12 +201,7 @@ def load_sdm(path: str | os.PathLike, expect_vehicle: Any = None,
     malformed or does not match.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"SDM file '{path}' does not exist")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # unpickling raises many types
-        raise InputError(f"{path}: not a readable SDM file ({type(e).__name__}: {e})") from None
+    blob = load_tensors(path, "SDM file")
     if not isinstance(blob, dict) or "metadata" not in blob or "state_dict" not in blob:
         raise InputError(f"{path}: not an SDM file (expected a dict with 'metadata' and 'state_dict')")
     md = check_metadata(blob["metadata"], str(path))
@@ -221,7 +225,23 @@ def load_sdm(path: str | os.PathLike, expect_vehicle: Any = None,
         if k in sd and (not isinstance(sd[k], torch.Tensor) or sd[k].shape != v.shape):
             raise InputError(f"{path}: field 'state_dict.{k}' has shape "
                              f"{tuple(getattr(sd[k], 'shape', ()))}, expected {tuple(v.shape)} from the metadata")
-        if k in sd and not bool(torch.isfinite(sd[k]).all()):
-            raise InputError(f"{path}: field 'state_dict.{k}' holds non-finite weights")
+        if k in sd and not (sd[k].is_floating_point() and bool(torch.isfinite(sd[k].to(v.dtype)).all())):
+            raise InputError(f"{path}: field 'state_dict.{k}' holds non-finite weights (in float32) or is not a "
+                             f"floating-point tensor")
     model.load_state_dict(sd, strict=False)
+    _check_finite_outputs(model, md, path)
     return model.to(device).eval(), md
+
+
+@torch.no_grad()
+def _check_finite_outputs(model: SurrogateDragModel, md: dict, path: Path) -> None:
+    """Each net at the corners and centre of its training range gives a finite float32 wrench: the
+    weights and normalisation do not overflow where the SDM is meant to be used."""
+    for net in NETS:
+        lo = torch.tensor(md["nets"][net]["training_range"]["min"], dtype=torch.float32)
+        hi = torch.tensor(md["nets"][net]["training_range"]["max"], dtype=torch.float32)
+        corners = torch.tensor([[(i >> a) & 1 for a in range(3)] for i in range(8)], dtype=torch.float32)
+        x = torch.cat([lo + corners * (hi - lo), (0.5 * (lo + hi))[None]])
+        if not bool(torch.isfinite(model.forward_net(net, x)).all()):
+            raise InputError(f"{path}: the {net} net gives a non-finite wrench inside its training range "
+                             f"(weights or normalisation overflow float32)")

@@ -26,7 +26,8 @@ import pandas as pd
 import torch
 
 from ..errors import InputError
-from ..io.atomic import atomic_path
+from ..io.atomic import atomic_path, remove_stale_temps
+from ..io.torchfile import load_tensors
 from ..io.tables import (ANGULAR_VELOCITY_COLUMNS, KIND_ZERO_TOL, LINEAR_VELOCITY_COLUMNS, REQUIRED_COLUMNS,
                          WRENCH_COLUMNS, read_wrench_table, validate_wrench_table)
 from .file import save_sdm
@@ -347,12 +348,18 @@ def train_sdm(linear_table, angular_table, out: str | os.PathLike,
     best = {net: {"val": float("inf"), "epoch": -1, "state": None} for net in NETS}
     start = 0
 
+    for stale in (out, ckpt_path):  # temporary files of writes interrupted by SIGKILL
+        remove_stale_temps(stale)
     if ckpt_path.exists() and cfg.resume:
         ck = _load_checkpoint(ckpt_path, fingerprint, hp)
-        model.load_state_dict(ck["model"])
-        for net in NETS:
-            opts[net].load_state_dict(ck["opt"][net])
-        curves, best, start = ck["curves"], ck["best"], int(ck["epoch"])
+        try:
+            model.load_state_dict(ck["model"])
+            for net in NETS:
+                opts[net].load_state_dict(ck["opt"][net])
+            curves, best, start = ck["curves"], ck["best"], int(ck["epoch"])
+        except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as e:
+            raise InputError(f"{ckpt_path}: not a checkpoint of this trainer ({type(e).__name__}); delete it "
+                             f"(or pass --fresh) to start over") from None
         if start > cfg.epochs:
             raise InputError(f"{ckpt_path}: checkpoint is at epoch {start}, past epochs={cfg.epochs}")
 
@@ -417,12 +424,12 @@ def _save_checkpoint(path, epoch, fingerprint, hp, model, opts, curves, best) ->
 
 def _load_checkpoint(path: Path, fingerprint: dict, hp: dict) -> dict:
     hint = f"delete '{path}' (or pass resume=False / --fresh) to start over"
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:
-        raise InputError(f"{path}: unreadable checkpoint ({type(e).__name__}: {e}); {hint}") from None
+    ck = load_tensors(path, "SDM training checkpoint", hint=hint)
     if not isinstance(ck, dict) or ck.get("version") != _CKPT_VERSION:
         raise InputError(f"{path}: not a checkpoint of this trainer (field 'version'); {hint}")
+    if not all(isinstance(ck.get(k), dict) for k in ("datasets", "hyperparameters")) or not all(
+            isinstance(ck["datasets"].get(net), dict) for net in NETS):
+        raise InputError(f"{path}: not a checkpoint of this trainer (fields 'datasets', 'hyperparameters'); {hint}")
     for net in NETS:
         for k in ("sha256", "rows"):
             have = ck.get("datasets", {}).get(net, {}).get(k)

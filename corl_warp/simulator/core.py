@@ -68,8 +68,9 @@ class Simulator:
         import newton
 
         wp.init()
-        if dt <= 0 or substeps < 1:
-            raise InputError(f"dt must be > 0 and substeps >= 1 (got dt={dt}, substeps={substeps})")
+        if not (np.isfinite(dt) and dt > 0) or substeps < 1 or int(substeps) != substeps or num_worlds < 1:
+            raise InputError(f"dt must be > 0, substeps a whole number >= 1 and num_worlds >= 1 (got dt={dt}, "
+                             f"substeps={substeps}, num_worlds={num_worlds})")
         self.hydro_model = model
         self.vehicle = model.vehicle
         self.num_worlds = int(num_worlds)

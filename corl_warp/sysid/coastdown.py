@@ -220,6 +220,11 @@ def detect_coast(trial: pd.DataFrame, dead_band: float | Sequence[float] = 0.0, 
     if abs(v0) < min_speed:
         raise InputError(f"{where}: row {row}: coasting starts at rest (largest |velocity| {abs(v0):.3g} in column "
                          f"'{AXES[axis]}' < min_speed {min_speed:g}); not a coast-down trial")
+    k = max(1, len(nu) // 5)  # drag slows a coasting vehicle: the last fifth is slower than the first
+    first, last = np.sign(v0) * nu[:k, axis].mean(), np.sign(v0) * nu[-k:, axis].mean()
+    if axis != HEAVE and last >= first:  # (heave may rise towards the terminal speed of a net buoyancy)
+        raise InputError(f"{where}: row {row}: the speed in column '{AXES[axis]}' does not decay while coasting "
+                         f"({first:.3g} at the start, {last:.3g} at the end); not a coast-down trial")
     q = seg[["qx", "qy"]].to_numpy(dtype=np.float64)
     cz = 1.0 - 2.0 * (q[:, 0] ** 2 + q[:, 1] ** 2)
     t = seg["t"].to_numpy(dtype=np.float64)
@@ -411,6 +416,10 @@ def fit_coastdown(logs: Iterable[str | os.PathLike | pd.DataFrame], vehicle="ass
     if fill is not None and not (np.isfinite(fill) and fill >= 0):
         raise InputError(f"fill must be a non-negative drag coefficient, got {fill}")
 
+    from ..io.validate import distinct_files
+
+    logs = list(logs)
+    distinct_files(logs, "log")  # the same data twice would count as twice the trials
     segs: list[CoastSegment] = []
     for k, log in enumerate(logs):
         if isinstance(log, pd.DataFrame):

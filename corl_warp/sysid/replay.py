@@ -121,10 +121,13 @@ def load_trials(logs: Iterable, num_thrusters: int | None = None, max_gap: float
     """
     from ..io.logs import command_columns, read_log, split_trials, validate_log
 
+    from ..io.validate import distinct_files
+
     out: list[Trial] = []
     logs = list(logs)
     if not logs:
         raise InputError("no logs given")
+    distinct_files(logs, "log")  # the same data twice would count as twice the trials
     for k, log in enumerate(logs):
         if isinstance(log, pd.DataFrame):
             source = str(log.attrs.get("source", f"<DataFrame {k}>"))

@@ -74,6 +74,10 @@ class PoseEnvConfig:
     def validate(self) -> None:
         from .rewards import reward_spec
 
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, float) and not math.isfinite(v):
+                raise InputError(f"env.{f.name} must be a finite number, got {v}")
         if self.num_envs is not None and self.num_envs < 1:
             raise InputError(f"num_envs must be >= 1, got {self.num_envs}")
         if self.dt <= 0 or self.episode_length_s < self.dt:
@@ -155,6 +159,34 @@ class TrainConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     view: ViewConfig = field(default_factory=ViewConfig)
+
+    def validate(self) -> None:
+        """Refuse a configuration that cannot train (InputError naming the field): every number finite,
+        counts >= 1, rates and scales > 0, fractions in [0, 1], the port 0..65535; then the env's
+        own checks (:meth:`PoseEnvConfig.validate`)."""
+        for path, (t, _) in config_fields(type(self)).items():
+            v = get_field(self, path)
+            if isinstance(v, float) and not math.isfinite(v):
+                raise InputError(f"{path} must be a finite number, got {v}")
+        rules = {
+            "iterations": (1, None), "save_interval": (1, None), "ppo.num_steps_per_env": (1, None),
+            "ppo.num_learning_epochs": (1, None), "ppo.num_mini_batches": (1, None),
+            "ppo.learning_rate": (0, None, "open"), "ppo.desired_kl": (0, None, "open"), "ppo.gamma": (0, 1),
+            "ppo.lam": (0, 1), "ppo.clip_param": (0, None, "open"), "ppo.entropy_coef": (0, None),
+            "ppo.value_loss_coef": (0, None), "ppo.max_grad_norm": (0, None, "open"),
+            "policy.init_std": (0, None, "open"), "policy.std_anneal_start": (0, 1), "policy.std_anneal_end": (0, 1),
+            "view.port": (0, 65535), "view.worlds": (1, None), "view.every": (1, None),
+        }
+        for path, (lo, hi, *open_) in rules.items():
+            v = get_field(self, path)
+            if (v <= lo if open_ else v < lo) or (hi is not None and v > hi):
+                rng = f"{'>' if open_ else '>='} {lo}" + (f" and <= {hi}" if hi is not None else "")
+                raise InputError(f"{path} must be {rng}, got {v}")
+        if self.policy.final_std is not None and not self.policy.final_std > 0:
+            raise InputError(f"policy.final_std must be > 0 (or none), got {self.policy.final_std}")
+        if not self.policy.hidden_dims or any(int(h) < 1 for h in self.policy.hidden_dims):
+            raise InputError(f"policy.hidden_dims must be widths >= 1, got {list(self.policy.hidden_dims)}")
+        self.env.validate()
 
 
 PPO_CLASS = "corl_warp.train.ppo:PosePPO"  # rsl-rl resolves "module:Class"

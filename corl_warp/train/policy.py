@@ -14,8 +14,12 @@ from ..errors import InputError
 __all__ = ["load_policy"]
 
 
+NUM_OBS, NUM_ACTIONS = 17, 6  # the pose task's observations and thruster commands (corl_warp.train.env)
+
+
 def load_policy(path: str | Path, device: str = "cpu"):
-    """The TorchScript policy in ``path`` on ``device``, in eval mode."""
+    """The TorchScript policy in ``path`` on ``device``, in eval mode; checked to map a (1, 17) batch of
+    observations to (1, 6) finite commands (InputError naming the file otherwise)."""
     try:
         import torch
     except ImportError as e:  # pragma: no cover
@@ -29,4 +33,15 @@ def load_policy(path: str | Path, device: str = "cpu"):
     except Exception as e:
         raise InputError(f"{path}: not a TorchScript policy ({type(e).__name__}); a training checkpoint "
                          "(model_<it>.pt) is not one: pass <out>/exported/policy.pt") from None
-    return policy.eval()
+    policy = policy.eval()
+    try:
+        with torch.inference_mode():
+            out = policy(torch.zeros(1, NUM_OBS, device=device))
+        out = out[0] if isinstance(out, (tuple, list)) else out
+        ok = isinstance(out, torch.Tensor) and tuple(out.shape) == (1, NUM_ACTIONS) and bool(torch.isfinite(out).all())
+    except Exception:  # the module's own code failed on a valid batch
+        ok = False
+    if not ok:
+        raise InputError(f"{path}: not a pose policy: it must map (B, {NUM_OBS}) observations to (B, {NUM_ACTIONS}) "
+                         f"finite thruster commands")
+    return policy

@@ -11,7 +11,9 @@ rsl-rl's dict by :func:`~corl_warp.train.config.ppo_train_cfg`.
 The output folder holds TensorBoard logs, ``model_<it>.pt`` checkpoints, ``model.toml`` (the
 model trained on), ``config.json`` and, at the end, ``exported/policy.pt`` (TorchScript) and
 ``exported/policy.onnx`` (+ ``policy.onnx.data``). Ctrl-C (and SIGTERM from the command line)
-saves a checkpoint. ``view.enabled`` streams a few worlds to a viser viewer through
+saves a checkpoint and exports nothing (a finished run's policy is never replaced by a half-trained
+one). A ``resume`` checkpoint is read (weights only) and fitted to the networks before anything is
+written to the output folder. ``view.enabled`` streams a few worlds to a viser viewer through
 :class:`~corl_warp.train.wrappers.RenderWrapper`.
 """
 
@@ -35,7 +37,7 @@ from ..errors import InputError
 from ..io.atomic import atomic_path, atomic_write_text
 from .config import DRAG_MODELS, TrainConfig, ppo_train_cfg
 
-__all__ = ["TrainResult", "train", "PoseRunner", "StopTraining", "resolve_model", "resolve_device"]
+__all__ = ["TrainResult", "train", "PoseRunner", "StopTraining", "resolve_model", "resolve_device", "read_checkpoint"]
 
 
 @dataclass
@@ -141,24 +143,33 @@ class PoseRunner(OnPolicyRunner):
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True,
              map_location: str | None = None) -> dict | None:
         """rsl-rl's load, reading the checkpoint with ``torch.load(weights_only=True)`` (tensors and plain
-        containers only: no Python object of the file is unpickled)."""
-        import pickle
-
-        import torch
-
-        keys = ("actor_state_dict", "critic_state_dict", "optimizer_state_dict", "iter")
+        containers only: no Python object of the file is unpickled); InputError for a file that is not
+        a checkpoint or does not fit this run's networks."""
+        loaded = read_checkpoint(path, map_location)
         try:
-            loaded = torch.load(path, weights_only=True, map_location=map_location)
-        except pickle.UnpicklingError:
-            raise InputError(f"{path}: not loaded: not a training checkpoint, or one holding Python objects besides "
-                             "tensors and plain containers (a checkpoint model_<it>.pt holds only those)") from None
-        except (RuntimeError, EOFError, OSError) as e:
-            raise InputError(f"{path}: not a training checkpoint ({type(e).__name__})") from None
-        if not isinstance(loaded, dict) or any(k not in loaded for k in keys):
-            raise InputError(f"{path}: not a training checkpoint (needs {', '.join(keys)})")
-        if self.alg.load(loaded, load_cfg, strict):
-            self.current_learning_iteration = loaded["iter"]
+            if self.alg.load(loaded, load_cfg, strict):
+                self.current_learning_iteration = loaded["iter"]
+        except (RuntimeError, KeyError, TypeError, ValueError) as e:
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise InputError(f"{path}: the checkpoint does not fit this run's networks (hidden sizes, observation "
+                             f"normalisation): {first[:300]}") from None
         return loaded.get("infos")
+
+
+CHECKPOINT_KEYS = ("actor_state_dict", "critic_state_dict", "optimizer_state_dict", "iter")
+
+
+def read_checkpoint(path: str | os.PathLike, map_location: str | None = None) -> dict:
+    """A training checkpoint (``model_<it>.pt``) read weights-only; InputError naming the file when it
+    does not exist, holds Python objects, or lacks a checkpoint's fields."""
+    from ..io.torchfile import load_tensors
+
+    loaded = load_tensors(path, "training checkpoint", map_location=map_location)
+    if not isinstance(loaded, dict) or any(k not in loaded for k in CHECKPOINT_KEYS):
+        raise InputError(f"{path}: not a training checkpoint (needs {', '.join(CHECKPOINT_KEYS)})")
+    if isinstance(loaded["iter"], bool) or not isinstance(loaded["iter"], int) or loaded["iter"] < 0:
+        raise InputError(f"{path}: not a training checkpoint (field 'iter' is {loaded['iter']!r})")
+    return loaded
 
 
 def _export(runner, out: Path) -> dict[str, Path]:
@@ -201,10 +212,13 @@ def train(cfg: TrainConfig, model=None, print_fn=print, on_iteration=None) -> Tr
     from .env import AUVPoseEnv
 
     t_start = time.time()
+    cfg.validate()
     # multi-GPU (torchrun): one process per GPU, device cuda:LOCAL_RANK, own env seeds per rank
     rank, local_rank = int(os.getenv("RANK", "0")), int(os.getenv("LOCAL_RANK", "0"))
     distributed = int(os.getenv("WORLD_SIZE", "1")) > 1
     device = resolve_device(cfg.device if cfg.device or not distributed else f"cuda:{local_rank}")
+    if cfg.resume:  # a missing or unreadable checkpoint fails now, before any work or any file written
+        read_checkpoint(cfg.resume)
     model = model if model is not None else resolve_model(cfg.drag, cfg.model)
     # seeded after the model is loaded (an SDM's torch module draws from torch's generator while it is
     # built), so a run does not depend on whether its model was loaded here or by the caller
@@ -214,12 +228,7 @@ def train(cfg: TrainConfig, model=None, print_fn=print, on_iteration=None) -> Tr
     env = AUVPoseEnv(model, replace(cfg.env, seed=seed + 100_003 * rank), device=device)
     n = env.num_envs
     out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    model.save(out / "model.toml")
     train_cfg = ppo_train_cfg(cfg)
-    atomic_write_text(out / "config.json", json.dumps(
-        {"train": _config_json(cfg), "env": env.cfg, "effects": model.effect_names, "device": device,
-         "obs": list(_obs_names()), "rsl_rl": train_cfg}, indent=2, default=str) + "\n")
 
     def on_record(rec):
         if on_iteration is not None and on_iteration(runner, rec):
@@ -236,10 +245,16 @@ def train(cfg: TrainConfig, model=None, print_fn=print, on_iteration=None) -> Tr
             import corl_warp
 
             runner.add_git_repo_to_log(corl_warp.__file__)
-        if cfg.resume:
+        if cfg.resume:  # a checkpoint that does not fit fails here, before anything is written to out
             runner.load(cfg.resume, map_location=device)
             it = runner.current_learning_iteration
             print_fn(f"resumed from {cfg.resume}: {0 if it is None else it + 1} iterations done")
+        out.mkdir(parents=True, exist_ok=True)
+        if not (model.path is not None and _same_file(model.path, out / "model.toml")):  # never over its input
+            model.save(out / "model.toml")
+        atomic_write_text(out / "config.json", json.dumps(
+            {"train": _config_json(cfg), "env": env.cfg, "effects": model.effect_names, "device": device,
+             "obs": list(_obs_names()), "rsl_rl": train_cfg}, indent=2, default=str) + "\n")
         print_fn(f"training {n} envs on {device}: drag {cfg.drag if cfg.model is None else cfg.model}, "
                  f"reward {cfg.env.reward}, {cfg.iterations} iterations x {cfg.ppo.num_steps_per_env} steps -> {out}")
         try:
@@ -253,11 +268,20 @@ def train(cfg: TrainConfig, model=None, print_fn=print, on_iteration=None) -> Tr
             interrupted = True
             checkpoint = _checkpoint_path(runner, out)
             runner.save(str(checkpoint))
-            print_fn(f"interrupted: saved {checkpoint}")
-    exported = _export(runner, out) if cfg.export and rank == 0 else {}
+            print_fn(f"interrupted: saved {checkpoint}"
+                     + ("; the policy is exported when a run finishes (--resume it)" if cfg.export else ""))
+    # an interrupted run leaves exported/ as it was: a half-trained policy never replaces a finished one
+    exported = _export(runner, out) if cfg.export and rank == 0 and not interrupted else {}
     if exported:
         print_fn(f"exported {', '.join(str(p) for p in exported.values())}")
     return TrainResult(out, checkpoint, runner.logger.history, exported, interrupted, time.time() - t_start)
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return Path(a).resolve() == Path(b).resolve() or (Path(b).exists() and os.path.samefile(a, b))
+    except OSError:
+        return False
 
 
 def _checkpoint_path(runner, out: Path) -> Path:

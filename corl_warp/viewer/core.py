@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 
+from ..errors import InputError
 from ..missions import Pattern
 from ..rotations import quat_rotate
 
@@ -86,6 +87,31 @@ def _color_parts(mesh, max_colors: int):
     return parts
 
 
+def _check_port(host: str, port: int) -> None:
+    """Refuse a port that is in use (viser would move to the next free one without saying so)."""
+    import errno
+    import socket
+
+    if not port:
+        return
+    if not (isinstance(port, int) and 0 < port <= 65535):
+        raise InputError(f"port must be 0..65535, got {port!r}")
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except socket.gaierror as e:
+        raise InputError(f"host '{host}': cannot be resolved ({e.strerror})") from None
+    family, kind, proto, _, addr = infos[0]
+    with socket.socket(family, kind, proto) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server binds
+        try:
+            s.bind(addr)
+        except OSError as e:
+            if e.errno == errno.EADDRINUSE:
+                raise InputError(f"port {port} on {host} is in use; pass --port 0 for any free port, "
+                                 f"or another one") from None
+            raise InputError(f"cannot serve on {host}:{port} ({e.strerror})") from None
+
+
 class VehicleViewer:
     """A browser viewer (viser) for vehicles in a scene. Headless: it serves a page and never
     opens a window; the URL is printed. ``close()`` stops the server and frees the port.
@@ -101,12 +127,17 @@ class VehicleViewer:
                  viewer=None):
         import newton.viewer
 
-        if viewer is None:
+        made = viewer is None
+        if made:
+            _check_port(host, port)
             viewer = newton.viewer.ViewerViser(host=host, port=port, verbose=False, label=title)
         self.viewer = viewer  # the newton.viewer.ViewerViser underneath (given, or made here)
         self.server = self.viewer.server
         self.host = host
         self.port = int(self.server.get_port())
+        if made and port and self.port != int(port):  # taken since the check: never move silently
+            self.server.stop()
+            raise InputError(f"port {port} on {host} is in use; pass --port 0 for any free port, or another one")
         self.url = f"http://{host}:{self.port}/"
         if verbose:
             print(f"corl-warp viewer: {self.url}", flush=True)
