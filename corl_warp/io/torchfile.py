@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import pickle
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -33,10 +34,14 @@ def load_tensors(path: str | os.PathLike, what: str = "torch file", map_location
     if not path.is_file():
         raise InputError(f"{what} '{path}' " + ("is a folder" if path.is_dir() else "does not exist") + tail)
     try:
-        return torch.load(path, map_location=map_location, weights_only=True)
-    except pickle.UnpicklingError:
-        raise InputError(f"{path}: refused: the {what} holds Python objects besides tensors and plain containers "
-                         f"(loading it could run code from the file){tail}") from None
+        with warnings.catch_warnings():  # torch's notes on pickle protocols of foreign files
+            warnings.simplefilter("ignore")
+            return torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as e:
+        if "Unsupported global" in str(e):  # a class or function to call: what a crafted file runs
+            raise InputError(f"{path}: refused: the {what} holds Python objects besides tensors and plain "
+                             f"containers (loading it could run code from the file){tail}") from None
+        raise InputError(f"{path}: not a readable {what} (not a torch file, or an unsupported pickle){tail}") from None
     except (RuntimeError, EOFError, ValueError, TypeError, KeyError, AttributeError, IndexError, zipfile.BadZipFile,
             UnicodeDecodeError, OSError) as e:
         reason = "truncated or not a torch file" if not isinstance(e, OSError) else (e.strerror or str(e))
