@@ -142,7 +142,11 @@ def _open_stage(path: Path):
     try:
         stage = Usd.Stage.Open(str(path))
     except Tf.ErrorException as e:
-        raise InputError(f"{path}: not a readable USD file ({_usd_reason(str(e), path)})") from None
+        try:
+            message = str(e)
+        except UnicodeDecodeError:  # USD quotes the file's bytes, which need not be text
+            message = " : 'holds bytes that are not UTF-8 text'"
+        raise InputError(f"{path}: not a readable USD file ({_usd_reason(message, path)})") from None
     if stage is None:
         raise InputError(f"{path}: not a readable USD stage")
     return stage

@@ -30,9 +30,9 @@ def run_sample(args) -> int:
     from ..io.tables import table_format
     from ..model import load_model
 
-    table_format(args.out)
     check_outputs(files={"--out": args.out, "--out (its resume file)": f"{args.out}.partial.npz"},
                   inputs={"--model": args.model})
+    table_format(args.out)
     model = load_model(args.model)
     try:
         sample_wrench_table(model, args.kind, args.n, args.out, seed=args.seed, max_lin=args.max_lin,

@@ -36,8 +36,8 @@ def run_simulate(args) -> int:
     from ..model import load_model
     from ..rollout import read_commands, simulate_commands
 
-    log_format(args.out)
     check_outputs(files={"--out": args.out}, inputs={"--model": args.model, "--commands": args.commands})
+    log_format(args.out)
     model = load_model(args.model)
     t, cmd = read_commands(args.commands, model.vehicle.num_thrusters)
     log = simulate_commands(model, t, cmd, dt=args.dt, substeps=args.substeps, duration=args.duration,
@@ -58,8 +58,8 @@ def run_wrench(args) -> int:
     from ..model import load_model
     from ..simulator import Simulator
 
-    table_format(args.out)
     check_outputs(files={"--out": args.out}, inputs={"--model": args.model, "--table": args.table})
+    table_format(args.out)
     model = load_model(args.model)
     table = read_wrench_table(args.table, require_wrench=False)
     nu = table[list(VELOCITY_COLUMNS)].to_numpy(dtype=np.float32)

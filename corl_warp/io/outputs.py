@@ -92,8 +92,6 @@ def check_outputs(files: Mapping[str, PathLike | None] | None = None,
         if folder is None:
             continue
         d = Path(folder)
-        if d.exists() and not d.is_dir():
-            raise InputError(f"{label} '{folder}': is a file; a folder is meant here")
         names = list(names)
         for in_label, q in ins:
             if _same(d, q):
@@ -101,4 +99,6 @@ def check_outputs(files: Mapping[str, PathLike | None] | None = None,
             if _same(q.parent, d) and any(fnmatch.fnmatch(q.name, n) for n in names):
                 raise InputError(f"{label} '{folder}': the command writes '{q.name}' there, which is an input "
                                  f"({in_label}); writing it would destroy that input: choose another folder")
+        if d.exists() and not d.is_dir():
+            raise InputError(f"{label} '{folder}': is a file; a folder is meant here")
         _writable_folder(d, label, d)

@@ -92,8 +92,13 @@ class _Rows:
 
 
 def _read_csv(path: Path) -> tuple[pd.DataFrame, _Rows]:
-    with open(path, newline="", encoding="utf-8-sig") as f:
-        header = next(csv.reader(f), None)
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as f:
+            header = next(csv.reader(f), None)
+    except UnicodeDecodeError as e:
+        raise InputError(f"{path}: not a UTF-8 text file (byte {e.start}); save the table as UTF-8 CSV") from None
+    except csv.Error as e:
+        raise InputError(f"{path}: malformed CSV header: {e}") from None
     if header is None:
         raise InputError(f"{path}: empty file (expected a header row naming the columns {', '.join(REQUIRED_COLUMNS)})")
     names = [h.strip() for h in header]
