@@ -143,8 +143,11 @@ def load_model(path: str | Path) -> HydroModel:
     out-of-range values raise :class:`InputError` naming the file and line."""
     path = locate(path)
     if not path.is_file():
-        raise InputError(f"model file '{path}' does not exist")
-    text = path.read_text()
+        raise InputError(f"model file '{path}' " + ("is a folder" if path.is_dir() else "does not exist"))
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise InputError(f"{path}: not a UTF-8 text file (byte {e.start}); a model file is TOML text") from None
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -158,6 +161,8 @@ def load_model(path: str | Path) -> HydroModel:
     for key in doc:
         if key not in TOP_LEVEL_KEYS:
             raise InputError(f"{at(None, key)}: unknown key '{key}' (allowed: {', '.join(TOP_LEVEL_KEYS)})")
+    if not isinstance(doc.get("description", ""), str):
+        raise InputError(f"{at(None, 'description')}: 'description' must be a string")
     vname = doc.get("vehicle", str(REFERENCE_VEHICLE))
     if not isinstance(vname, str):
         raise InputError(f"{at(None, 'vehicle')}: 'vehicle' must be a path string")
@@ -166,6 +171,9 @@ def load_model(path: str | Path) -> HydroModel:
     except InputError as e:
         raise InputError(f"{at(None, 'vehicle')}: {e}") from None
     vehicle = load_vehicle(vpath)
+    if not doc.get("effect"):
+        raise InputError(f"{path}: no [[effect]] table: a model file names at least one effect "
+                         f"(docs/spec/effects.md)" + ("; the file is empty" if not text.strip() else ""))
     raw_effects = doc.get("effect", [])
     if not isinstance(raw_effects, list):
         raise InputError(f"{path}: 'effect' must be an array of tables ([[effect]])")
@@ -173,6 +181,8 @@ def load_model(path: str | Path) -> HydroModel:
     for k, raw in enumerate(raw_effects):
         if not isinstance(raw, dict) or "name" not in raw:
             raise InputError(f"{at(k)}: an [[effect]] needs a 'name'")
+        if not isinstance(raw["name"], str):
+            raise InputError(f"{at(k, 'name')}: an effect's 'name' must be a string, got {raw['name']!r}")
         values = {key: v for key, v in raw.items() if key != "name"}
         name = raw["name"]
         values = _resolve_paths(name, values, path, at(k, None), line, k)

@@ -9,6 +9,8 @@ them are computed).
 
 from __future__ import annotations
 
+from ..io.validate import nonneg_int, positive_int
+
 __all__ = ["register"]
 
 
@@ -25,17 +27,20 @@ def register(subparsers) -> None:
                    help="prediction window [s] from each measured start; 'step' (one row) or 'trial' (default 1.0)")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for compare.json, traces.png, errors.png")
     add_step(p)
-    p.add_argument("--sg-window", type=int, default=15, help="Savitzky-Golay window [samples, odd] (default 15)")
-    p.add_argument("--sg-order", type=int, default=3, help="Savitzky-Golay order (default 3)")
-    p.add_argument("--plot-trials", type=int, default=2, help="trials drawn in traces.png (default 2)")
+    p.add_argument("--sg-window", type=positive_int, default=15, help="Savitzky-Golay window [samples, odd] (default 15)")
+    p.add_argument("--sg-order", type=nonneg_int, default=3, help="Savitzky-Golay order (default 3)")
+    p.add_argument("--plot-trials", type=positive_int, default=2, help="trials drawn in traces.png (default 2)")
     add_max_gap(p)
     p.set_defaults(func=_compare)
 
 
 def _compare(args) -> int:
+    from ..io.outputs import check_outputs
     from ..sysid.compare import compare_models, write_comparison
     from ..sysid.replay import parse_horizon
 
+    check_outputs(dirs={"--out": (args.out, ["compare.json", "traces.png", "errors.png"])},
+                  inputs={"LOG": args.logs, "--model": args.model})
     comp = compare_models(args.logs, args.model, parse_horizon(args.horizon), dt=args.dt, substeps=args.substeps,
                           sg_window=args.sg_window, sg_order=args.sg_order, device=args.device,
                           max_gap=args.max_gap)

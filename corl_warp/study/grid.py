@@ -136,7 +136,7 @@ def check_inputs(settings: StudySettings) -> None:
     """Everything a study reads, checked before any training: the plant and every drag model load (errors
     name the file and line), the recipe and counts are sane."""
     from ..model import load_model
-    from ..vehicle import resolve_asset
+    from ..assets import resolve_asset
     from .recipe import resolve_study_model
 
     for label, path in [("--plant", settings.plant)] + [(f"drag model '{k}'", v) for k, v in settings.models.items()]:

@@ -145,7 +145,7 @@ def training_model(path: str, device: str):
     """The model in ``path`` (InputError naming the file and line if it does not load); on the CPU an
     ``sdm`` effect is switched to its baked grid (the same SDM, ~200x faster to evaluate)."""
     from ..model import load_model
-    from ..vehicle import resolve_asset
+    from ..assets import resolve_asset
 
     model = load_model(resolve_asset(resolve_study_model(path)))
     sdm = model.effect("sdm")
