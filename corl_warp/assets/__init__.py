@@ -1,4 +1,5 @@
-"""The data shipped inside the package: the reference vehicle, its model files, the reference
+"""The data shipped inside the package: the reference vehicle, its model files, a second vehicle
+(the BlueROV2 Heavy) and its published model, the reference
 wrench tables and SDM, the example logs of the diagnosis tutorial and the viewer's scenes.
 
 Each file has one constant (an absolute :class:`~pathlib.Path`, found with
@@ -20,8 +21,8 @@ from pathlib import Path, PurePosixPath
 from ..errors import InputError
 
 __all__ = [
-    "ASSETS_DIR", "REFERENCE_VEHICLE", "REEF_SCENE", "TANK_SCENE",
-    "BOX_MODEL", "LINEAR_SYSID_MODEL", "SDM_MODEL", "HULL_DRAG_MODEL", "REFERENCE_SDM",
+    "ASSETS_DIR", "REFERENCE_VEHICLE", "BLUEROV2_HEAVY", "REEF_SCENE", "TANK_SCENE",
+    "BOX_MODEL", "BLUEROV2_HEAVY_MODEL", "LINEAR_SYSID_MODEL", "SDM_MODEL", "HULL_DRAG_MODEL", "REFERENCE_SDM",
     "LINEAR_TABLE", "ANGULAR_TABLE", "COUPLED_TABLE",
     "EXAMPLE_LOGS", "EXAMPLE_NOMINAL_MODEL", "EXAMPLE_TRUTH_MODEL",
     "ASSET_PREFIX", "packaged", "asset_name", "locate", "resolve_asset",
@@ -34,6 +35,7 @@ ASSET_PREFIX = "assets"
 
 # the reference vehicle (docs/spec/vehicle.md) and the viewer's scenes
 REFERENCE_VEHICLE = ASSETS_DIR / "usd" / "reference_auv.usda"
+BLUEROV2_HEAVY = ASSETS_DIR / "usd" / "bluerov2_heavy.usda"  # a second vehicle: 8 thrusters, published figures
 REEF_SCENE = ASSETS_DIR / "usd" / "reef.usda"
 TANK_SCENE = ASSETS_DIR / "usd" / "tank.usda"
 
@@ -42,6 +44,7 @@ BOX_MODEL = ASSETS_DIR / "models" / "box.toml"  # buoyancy + MuJoCo's inertia bo
 LINEAR_SYSID_MODEL = ASSETS_DIR / "models" / "linear_sysid.toml"  # linear drag fitted by coast-down trials
 SDM_MODEL = ASSETS_DIR / "models" / "sdm.toml"  # buoyancy + the reference SDM
 HULL_DRAG_MODEL = ASSETS_DIR / "models" / "hull_drag.toml"  # the reference hydrodynamics (CFD stand-in)
+BLUEROV2_HEAVY_MODEL = ASSETS_DIR / "models" / "bluerov2_heavy.toml"  # its published added mass and damping
 
 # reference data (docs/spec/data-formats.md): wrench tables of hull_drag and the SDM trained on them
 REFERENCE_SDM = ASSETS_DIR / "data" / "reference_sdm.pt"
