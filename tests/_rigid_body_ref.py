@@ -21,7 +21,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-__all__ = ["Plant", "rotation", "rk4", "coast_log"]
+__all__ = ["Plant", "cross", "rotation", "rk4", "coast_log"]
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for (..., 3) arrays (np.cross is slow on small arrays)."""
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1], a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
 
 
 def rotation(q: np.ndarray) -> np.ndarray:
@@ -60,10 +66,10 @@ class Plant:
         up = R[:, 2, :]  # R^T e_z
         B = self.rho * self.g * self.volume
         f = (B - self.mass * self.g + self.delta_B) * up
-        m = np.cross(self.cob, B * up)
+        m = cross(np.broadcast_to(self.cob, up.shape), B * up)
         a11, a22 = self.m_a[:3], self.m_a[3:]
-        cor_f = self.mass * np.cross(w, v) + np.cross(w, a11 * v)
-        cor_m = np.cross(w, w @ self.inertia.T) + np.cross(v, a11 * v) + np.cross(w, a22 * w)
+        cor_f = self.mass * cross(w, v) + cross(w, a11 * v)
+        cor_m = cross(w, w @ self.inertia.T) + cross(v, a11 * v) + cross(w, a22 * w)
         damp = np.where(nu > 0, self.d_pos, self.d_neg) * nu + self.c_quad * np.abs(nu) * nu
         rhs = tau + np.concatenate([f - cor_f, m - cor_m], axis=1) - damp
         dnu = rhs @ self.M_inv.T

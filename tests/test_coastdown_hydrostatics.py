@@ -3,7 +3,7 @@
 The plant (tests/_rigid_body_ref.py) is the reference vehicle of docs/spec/vehicle.md with linear
 drag, its restoring moment (COB 1 cm above the COM, as its USD says; 2 cm with added mass in the
 second set), the rigid-body and added-mass Coriolis terms and a small net buoyancy, integrated by
-RK4 at 1 ms and logged at 50 Hz with the realistic sensor noise. Every trial is released at speed
+RK4 at 2 ms and logged at 50 Hz with the realistic sensor noise. Every trial is released at speed
 along one axis from a slightly tilted attitude (up to 3 deg) with small rates on the other axes,
 then coasts: roll and pitch decays are damped oscillations.
 """
@@ -35,27 +35,32 @@ NO_HYDRO_MIN_ERR = 0.05  # without the hydrostatics, roll and pitch are off by m
 
 
 def make_logs(out, cob_z: float, m_a=None, seed: int = 0, n: int = 4):
+    """One log per axis (``full_<axis>.csv``), ``n`` trials per direction, all integrated at once."""
     rng = np.random.default_rng(seed)
     plant = plant_ref.Plant(MASS, INERTIA, VOLUME, np.array([0.0, 0.0, cob_z]), m_a=np.zeros(6) if m_a is None else m_a,
                             d_pos=TRUE_D_POS, d_neg=TRUE_D_NEG, delta_B=DELTA_B)
-    paths = []
+    x0, ids, axes = [], [], []
     for axis, name in enumerate(AXES):
         lo, hi = TRANS if axis < 3 else ROT
-        x0, ids = [], []
         for sign in (+1, -1):
             for k, speed in enumerate(np.linspace(lo, hi, n)):
-                tilt = rng.uniform(-np.radians(3), np.radians(3), 2)
-                yaw = rng.uniform(-np.pi, np.pi)
-                # a small tilt about a random horizontal axis, then the heading
+                tilt = rng.uniform(-np.radians(3), np.radians(3), 2)  # a small tilt, then a random heading
                 half = 0.5 * np.r_[tilt, 0.0]
-                qt = np.r_[np.sin(np.linalg.norm(half)) * half / max(np.linalg.norm(half), 1e-12), np.cos(np.linalg.norm(half))]
+                ang = np.linalg.norm(half)
+                qt = np.r_[np.sin(ang) * half / max(ang, 1e-12), np.cos(ang)]
+                yaw = rng.uniform(-np.pi, np.pi)
                 qy = np.array([0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)])
                 nu = rng.normal(0.0, [0.01, 0.01, 0.01, 0.02, 0.02, 0.02])
                 nu[axis] = sign * speed
                 x0.append(np.r_[rng.uniform(-3, 3, 3), plant_ref._qmul(qy, qt), nu])
                 ids.append(f"{name}{'+' if sign > 0 else '-'}{k}")
-        states = plant_ref.rk4(plant, np.array(x0), 8.0, 1e-3, 20)
-        df = plant_ref.coast_log(states, 50.0, rng, ids, 6)
+                axes.append(axis)
+    states = plant_ref.rk4(plant, np.array(x0), 8.0, 2e-3, 10)  # RK4 at 2 ms, logged at 50 Hz
+    axes = np.array(axes)
+    paths = []
+    for axis, name in enumerate(AXES):
+        idx = np.flatnonzero(axes == axis)
+        df = plant_ref.coast_log(states[:, idx], 50.0, rng, [ids[i] for i in idx], 6)
         paths.append(write_log(df, out / f"full_{name}.csv"))
     return paths
 
@@ -156,3 +161,30 @@ def test_cli_flags_and_hydrostatics_switch(full_logs, tmp_path, capsys):
     assert "FLAGGED" in text and "restoring moment" in text
     assert main(["sysid", "coastdown", *map(str, full_logs[3:5]), "--fill", "1", "--no-hydrostatics", "--strict",
                  "--out", str(out)]) == 3
+
+
+def test_simulator_trials_with_the_restoring_moment(tmp_path, capsys):
+    """`corl-warp trials coastdown` on the reference vehicle as it is (COB 1 cm above the COM) with
+    linear drag, rates up to 1.3 rad/s, then `corl-warp sysid coastdown`: all six axes within 5 %;
+    with --no-hydrostatics roll and pitch are far off."""
+    from corl_warp.cli import main
+
+    model = tmp_path / "truth.toml"
+    d = TRUE_D_POS.tolist()
+    model.write_text(f'vehicle = "assets/usd/reference_auv.usda"\n\n[[effect]]\nname = "buoyancy"\n\n'
+                     f'[[effect]]\nname = "linear_drag"\nd = {d}\n')
+    trials = tmp_path / "trials"
+    assert main(["trials", "coastdown", "--model", str(model), "--n-per-direction", "2", "--rates", "0.5", "1.3",
+                 "--drive", "4", "--coast", "8", "--out", str(trials), "--seed", "5"]) == 0
+    logs = [str(p) for p in sorted(trials.glob("coastdown_*.csv"))]
+    errors = {}
+    for tag, extra in (("hydrostatics", []), ("none", ["--no-hydrostatics"])):
+        out = tmp_path / f"{tag}.toml"
+        assert main(["sysid", "coastdown", *logs, "--out", str(out), *extra]) == 0
+        drag = tomllib.loads(out.read_text())["effect"][1]
+        errors[tag] = np.r_[np.array(drag["d_pos"]) / TRUE_D_POS - 1, np.array(drag["d_neg"]) / TRUE_D_POS - 1]
+    capsys.readouterr()
+    print("simulator trials, errors [%] with hydrostatics:", np.round(100 * errors["hydrostatics"], 2).tolist(),
+          "without:", np.round(100 * errors["none"], 1).tolist())
+    assert np.all(np.abs(errors["hydrostatics"]) < REL_TOL), errors
+    assert np.all(np.abs(errors["none"].reshape(2, 6)[:, 3:5]) > NO_HYDRO_MIN_ERR), errors

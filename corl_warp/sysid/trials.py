@@ -175,8 +175,10 @@ def coastdown_trials(model, axes=AXES, n_per_direction: int = 10, *, trans_speed
     ``u+3``) per axis and direction.
 
     With a restoring moment (the reference COB is 1 cm above the COM) roll and pitch do not
-    coast like ``I w' = -k w`` (the paper's model): they swing back. Use a model with the COB
-    at the COM for a clean linear coast-down.
+    coast like ``I w' = -k w`` (the paper's literal model): they swing back, a damped
+    oscillation. :func:`corl_warp.sysid.coastdown.fit_coastdown` fits them with the vehicle's
+    hydrostatics in the ODE (its default); leaving them out (``hydrostatics=False``) gets roll
+    and pitch drag wrong, and says so.
     """
     from ..simulator import Simulator, identity_states
     from .replay import mass_matrix
