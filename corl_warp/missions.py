@@ -21,7 +21,7 @@ sample, to the sample where this one is):
 Observation (17 floats) of the policies that fly these missions, in this order:
 target orientation quat (xyzw, world-from-body), current orientation quat (xyzw), body-frame
 linear velocity [m/s], body-frame angular velocity [rad/s], goal offset in the body frame
-R^T (x_g - x) [m]. Action: 6 thruster commands in [-1, 1].
+R^T (x_g - x) [m]. Action: one command in [-1, 1] per thruster of the vehicle (``vehicle.num_thrusters``).
 """
 
 from __future__ import annotations
@@ -295,7 +295,7 @@ class Mission:
 class PDController:
     """A stand-in for a trained policy: PD on the observation, thrust through the pseudo-inverse
     of the allocation matrix, commands through the inverse thrust curve. ``__call__(obs)`` maps
-    (N, 17) (or (17,)) observations to (N, 6) commands in [-1, 1]."""
+    (N, 17) (or (17,)) observations to (N, T) commands in [-1, 1], T the vehicle's thruster count."""
 
     def __init__(self, vehicle, kp=(30.0, 30.0, 30.0, 10.0, 10.0, 10.0), kd=(45.0, 45.0, 45.0, 5.0, 6.0, 6.0),
                  max_force: float = 40.0, max_torque: float = 8.0):

@@ -8,7 +8,7 @@ then a deterministic evaluation of the trained policy on ``--episodes`` held-out
 (``corl_warp.train.evaluate``: success = final position error <= 0.20 m and orientation error
 <= 25 deg held over the last 1 s of the 10 s episode). Writes, under ``--out``:
 
-- ``policy.pt``: the TorchScript policy (17 observations -> 6 thruster commands, normaliser inside);
+- ``policy.pt``: the TorchScript policy (17 observations -> one command per thruster, normaliser inside);
 - ``model.toml``: the model it was trained and evaluated on;
 - ``eval.json``: the evaluation report (``success_rate`` in 0..1);
 - the TensorBoard logs (``events.out.tfevents.*``), checkpoints ``model_<it>.pt``, ``config.json``

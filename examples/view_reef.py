@@ -15,7 +15,7 @@ import argparse
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="Fly the field U-shape over the reef in the browser viewer.")
-    ap.add_argument("--policy", help="TorchScript policy (17 observations -> 6 commands); default: PD stand-in")
+    ap.add_argument("--policy", help="TorchScript policy (17 observations -> one command per thruster); default: PD stand-in")
     ap.add_argument("--model", help="model file (TOML); default: reference vehicle, buoyancy + inertia_box")
     ap.add_argument("--port", type=int, default=8080)
     ap.add_argument("--duration", type=float, default=None, help="stop after this many seconds")

@@ -8,7 +8,7 @@ from pathlib import Path
 def register(sub) -> None:
     p = sub.add_parser("simulate", help="run one vehicle from rest under a command sequence; write a trajectory log")
     p.add_argument("--model", required=True, help="model file (TOML)")
-    p.add_argument("--commands", required=True, help="CSV/Parquet with columns t, cmd0..cmd5 (held until the next row)")
+    p.add_argument("--commands", required=True, help="CSV/Parquet with columns t, cmd0..cmd{T-1}, one per thruster of the model's vehicle (held until the next row)")
     p.add_argument("--out", required=True, help="trajectory log to write (CSV or Parquet)")
     p.add_argument("--dt", type=float, default=0.02, help="control/log step [s] (default 0.02)")
     p.add_argument("--substeps", type=int, default=2, help="physics substeps per step (default 2)")

@@ -17,9 +17,9 @@ def register(sub) -> None:
     mode.add_argument("--log", action="append", metavar="LOG", help="trajectory log to replay (CSV/Parquet); "
                       "give twice to compare two logs")
     mode.add_argument("--manual", action="store_true", help="drive a live Simulator with one slider per thruster")
-    mode.add_argument("--policy", metavar="P.pt", help="TorchScript policy: 17 observations -> 6 commands")
-    p.add_argument("--model", help="model file (TOML) for --manual/--policy (default: reference vehicle, "
-                   "buoyancy + inertia_box)")
+    mode.add_argument("--policy", metavar="P.pt", help="TorchScript policy: 17 observations -> one command per thruster")
+    p.add_argument("--model", help="model file (TOML) for --manual/--policy, and the vehicle of --log replays "
+                   "(default: reference vehicle, buoyancy + inertia_box)")
     p.add_argument("--pattern", choices=("tank", "field"), help="waypoint pattern (required with --policy; "
                    "optional with --log: goals and per-segment metrics)")
     p.add_argument("--scene", default=None, help="reef, tank, none, or a scene USD (default: tank for the tank "
@@ -93,7 +93,11 @@ def _dispatch(args, scene, pattern) -> int:
     if args.log:
         from ..viewer.replay import replay_logs
 
-        stats = replay_logs(args.log, scene=scene, pattern=pattern, fps=args.fps, start_time=args.start, **common)
+        from ..model import load_model
+
+        vehicle = load_model(args.model).vehicle if args.model else None  # the logs' vehicle (default: reference)
+        stats = replay_logs(args.log, scene=scene, pattern=pattern, vehicle=vehicle, fps=args.fps,
+                            start_time=args.start, **common)
         print(f"replayed {stats['frames']} frames in {stats['seconds']:.1f} s ({stats['fps']:.1f} frames/s)")
     elif args.manual:
         from ..viewer.live import run_manual

@@ -10,7 +10,7 @@ range still teaches the policy to level itself.
 Observation (17 float32, group "policy"): goal orientation quaternion (4), current orientation
 quaternion (4) (both xyzw, world-from-body, sign chosen so that qw >= 0), body-frame linear
 velocity [m/s] (3), body-frame angular velocity [rad/s] (3), goal position minus COM position in
-the body frame [m] (3). Actions: 6 thruster commands, clipped to [-1, 1] here (rsl-rl never
+the body frame [m] (3). Actions: one command per thruster of the vehicle (``num_actions`` = ``vehicle.num_thrusters``), clipped to [-1, 1] here (rsl-rl never
 clips).
 
 Termination: time-out at ``max_episode_length`` (``extras["time_outs"]``, also in ``dones``);

@@ -11,7 +11,7 @@ Per episode:
   (an episode that failed - left 10 m, or diverged - is not a success);
 - final position error [m] and orientation error [deg] at the end of the episode (for a failed
   episode, at its failure; a diverged one counts as unreachable and is left out of the means);
-- control effort: zero-order-hold time integral of the sum over the six thrusters of PWM^2,
+- control effort: zero-order-hold time integral of the sum over the thrusters of PWM^2,
   sum_k dt sum_i a_i(t_k)^2 [s], over the episode.
 The report (JSON, written atomically) holds success_rate (0..1) and mean/median of each figure.
 """

@@ -1,7 +1,8 @@
 """Loading an exported pose policy (the one loader; the evaluation and the viewer use it).
 
 A policy file is the TorchScript module that training exports (``<out>/exported/policy.pt``):
-observations (B, 17) float32 -> thruster commands (B, 6), the observation normaliser inside.
+observations (B, 17) float32 -> thruster commands (B, T), T the vehicle's thruster count, the
+observation normaliser inside.
 TorchScript files hold code and tensors only; nothing of the file is unpickled as Python objects.
 """
 

@@ -7,7 +7,7 @@ Every reward is a ``@wp.func`` with one signature::
 - ``p``: position error x - x_goal [m], world frame (COM)
 - ``q``, ``q_goal``: orientation and goal orientation, world-from-body quaternions (xyzw)
 - ``v``, ``w``: body-frame linear [m/s] and angular [rad/s] velocity
-- ``a2``: sum over the six thrusters of the squared (clipped) command [-]
+- ``a2``: sum over the vehicle's thrusters of the squared (clipped) command [-]
 - ``c``: the coefficient vector (:data:`Coeffs`, 12 floats) of the reward's :class:`RewardSpec`
 
 Tank study (paper "Rewards"): r = sum_m lambda_m exp(-||m||^2), m in {p, q, v, a}, with
@@ -17,7 +17,7 @@ Tank study (paper "Rewards"): r = sum_m lambda_m exp(-||m||^2), m in {p, q, v, a
 - ||q||: orientation error, the angle of the relative rotation q_goal^-1 q, in [0, pi] [rad];
 - ||v||: the body-frame LINEAR velocity [m/s] (angular velocity is not in this term; the
   survey reward has a separate r_w for it);
-- ||a||^2 = a2, the six clipped commands;
+- ||a||^2 = a2, the clipped commands (one per thruster);
 - plus two optional position Gaussians of the same form, shaping on top of the paper's reward
   (lambda_pw = lambda_pf = 0 in the paper's sets): lambda_pw exp(-||p / pw_scale||^2), a wide one
   (e.g. 3 m) that keeps a gradient towards the goal from spawns several metres away, where the

@@ -20,9 +20,10 @@ def drag_model_name(model) -> str:
     return " + ".join(names) if names else "none"
 
 
-def policy_controller(policy, num_actions: int = 6):
+def policy_controller(policy, num_actions: int | None = None):
     """A TorchScript policy (a file, loaded by :func:`corl_warp.train.policy.load_policy`, or the
-    module) as a callable (N, 17) float32 observations -> (N, ``num_actions``) commands in [-1, 1]."""
+    module) as a callable (N, 17) float32 observations -> (N, ``num_actions``) commands in [-1, 1]
+    (``num_actions``: the vehicle's thruster count, checked on every call; None: not checked)."""
     import torch
 
     from ..errors import InputError
@@ -36,7 +37,7 @@ def policy_controller(policy, num_actions: int = 6):
         if isinstance(out, (tuple, list)):
             out = out[0]
         out = out.detach().cpu().numpy().reshape(len(np.atleast_2d(obs)), -1)
-        if out.shape[1] != num_actions:
+        if num_actions is not None and out.shape[1] != num_actions:
             raise InputError(f"{where}: policy returned {out.shape[1]} actions, expected {num_actions} thruster "
                              "commands")
         return np.clip(out, -1.0, 1.0)
@@ -47,7 +48,8 @@ def policy_controller(policy, num_actions: int = 6):
 class LiveApp:
     """One vehicle in a live Simulator, drawn with its thrust, trail and (optional) mission.
 
-    ``controller``: None (manual: GUI sliders per thruster) or a callable obs (N, 17) -> (N, 6).
+    ``controller``: None (manual: GUI sliders per thruster) or a callable obs (N, 17) -> (N, T),
+    T the vehicle's thruster count.
     """
 
     def __init__(self, viewer: VehicleViewer, sim, scene=None, pattern: Pattern | None = None, controller=None,
@@ -203,7 +205,7 @@ def run_policy(policy, pattern: Pattern, model_path=None, scene=None, host="127.
                device=None, speed: float = 1.0, loop: bool = True, viewer: VehicleViewer | None = None) -> dict:
     """Fly ``pattern`` with ``policy`` (a TorchScript file or a callable obs -> commands)."""
     sim = _setup(model_path, device)
-    controller = policy_controller(policy) if not callable(policy) else policy
+    controller = policy_controller(policy, sim.vehicle.num_thrusters) if not callable(policy) else policy
     own = viewer is None
     viewer = viewer or VehicleViewer(host=host, port=port, title="corl-warp mission")
     try:

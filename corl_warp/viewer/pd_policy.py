@@ -5,7 +5,8 @@ For demos and tests before a trained policy exists::
     python -c "from corl_warp.viewer.pd_policy import export_pd_policy; export_pd_policy('pd.pt')"
     corl-warp view --policy pd.pt --pattern field
 
-Same observation (17 floats) and action (6 commands in [-1, 1]) as a trained policy.
+Same observation (17 floats) and action (one command in [-1, 1] per thruster of the vehicle) as a
+trained policy.
 """
 
 from __future__ import annotations
