@@ -13,11 +13,9 @@ world.
 
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from corl_warp.assets import BLUEROV2_HEAVY, BLUEROV2_HEAVY_MODEL

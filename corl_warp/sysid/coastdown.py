@@ -575,7 +575,8 @@ def _likely_cause(axis: int, segs: list[CoastSegment], preds: list[np.ndarray], 
         if abs(rebound_obs - rebound_pred) > max(5.0 * noise, 0.02 * abs(s.v0)):  # swings back past zero
             if rot and not hydrostatics:
                 return ("the decay oscillates (the rate swings back past zero): a restoring moment (COB above the "
-                        "COM) that this fit leaves out; fit with the vehicle's hydrostatics (drop --no-hydrostatics)")
+                        "COM) that this fit leaves out; fit with the vehicle's hydrostatics (hydrostatics=True, the "
+                        "default: drop --no-hydrostatics)")
             if rot:
                 return ("the decay oscillates otherwise than the vehicle's restoring moment says: check the volume "
                         "and the COB in the vehicle's USD (or let the fit refine the COB height)")
