@@ -128,7 +128,8 @@ def test_train_and_evaluate_act_on_eight_thrusters(tmp_path, capsys):
     six = export_pd_policy(tmp_path / "pd6.pt")  # the reference vehicle's PD stand-in
     capsys.readouterr()
     assert main(["evaluate", "--policy", str(six), "--model", MODEL, "--episodes", "2"]) == 1
-    assert "expected (1, 8)" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "pd6.pt" in err and "(B, 8)" in err  # the file, and the thruster count it must match
 
 
 def test_pd_stand_in_flies_it_and_the_viewer_draws_eight_thrusters(tmp_path):

@@ -332,9 +332,13 @@ def detect_coast(trial: pd.DataFrame, dead_band: float | Sequence[float] = 0.0, 
     if abs(v0) < min_speed:
         raise InputError(f"{where}: row {row}: coasting starts at rest (largest |velocity| {abs(v0):.3g} in column "
                          f"'{AXES[axis]}' < min_speed {min_speed:g}); not a coast-down trial")
-    k = max(1, len(nu) // 5)  # drag slows a coasting vehicle: the last fifth is slower than the first
-    first, last = np.sign(v0) * nu[:k, axis].mean(), np.sign(v0) * nu[-k:, axis].mean()
-    if axis != HEAVE and last >= first:  # (heave may rise towards the terminal speed of a net buoyancy)
+    # drag slows a coasting vehicle: the last fifth moves slower than the first. The largest |speed| of
+    # each fifth, not its mean: a roll or pitch decay with a restoring moment oscillates about zero
+    k = max(1, len(nu) // 5)
+    first, last = np.abs(nu[:k, axis]).max(), np.abs(nu[-k:, axis]).max()
+    # not checked: heave (it may rise towards the terminal speed of a net buoyancy), roll and pitch
+    # (a restoring moment may speed a tilted vehicle up before the decay)
+    if axis not in (HEAVE, ROLL, PITCH) and last >= first:
         raise InputError(f"{where}: row {row}: the speed in column '{AXES[axis]}' does not decay while coasting "
                          f"({first:.3g} at the start, {last:.3g} at the end); not a coast-down trial")
     up = quat_to_matrix(seg[["qx", "qy", "qz", "qw"]].to_numpy(dtype=np.float64))[:, 2, :]  # R^T e_z

@@ -71,7 +71,7 @@ def evaluate(cfg: EvalConfig, model=None, policy=None) -> dict:
     device = resolve_device(cfg.device)
     model_label = str(cfg.model) if model is None else "<in memory>"
     model = model if model is not None else resolve_model(None, cfg.model)
-    policy = policy if policy is not None else load_policy(cfg.policy, device)
+    policy = policy if policy is not None else load_policy(cfg.policy, device, model.vehicle.num_thrusters)
     env_cfg = PoseEnvConfig(num_envs=cfg.episodes, reward=cfg.reward, dr_volume_frac=cfg.dr_volume_frac,
                             dr_cob_radius=cfg.dr_cob_radius, payload_mass=cfg.payload_mass, seed=cfg.seed,
                             seed_stream=1, success_pos=cfg.success_pos, success_ori_deg=cfg.success_ori_deg,

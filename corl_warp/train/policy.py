@@ -15,12 +15,13 @@ from ..errors import InputError
 __all__ = ["load_policy"]
 
 
-NUM_OBS, NUM_ACTIONS = 17, 6  # the pose task's observations and thruster commands (corl_warp.train.env)
+NUM_OBS = 17  # the pose task's observations (corl_warp.train.env)
 
 
-def load_policy(path: str | Path, device: str = "cpu"):
+def load_policy(path: str | Path, device: str = "cpu", num_actions: int | None = None):
     """The TorchScript policy in ``path`` on ``device``, in eval mode; checked to map a (1, 17) batch of
-    observations to (1, 6) finite commands (InputError naming the file otherwise)."""
+    observations to (1, T) finite commands, T = ``num_actions`` (the vehicle's thruster count) when
+    given, else any T >= 1 (InputError naming the file otherwise)."""
     try:
         import torch
     except ImportError as e:  # pragma: no cover
@@ -39,10 +40,12 @@ def load_policy(path: str | Path, device: str = "cpu"):
         with torch.inference_mode():
             out = policy(torch.zeros(1, NUM_OBS, device=device))
         out = out[0] if isinstance(out, (tuple, list)) else out
-        ok = isinstance(out, torch.Tensor) and tuple(out.shape) == (1, NUM_ACTIONS) and bool(torch.isfinite(out).all())
+        ok = (isinstance(out, torch.Tensor) and out.ndim == 2 and out.shape[0] == 1 and out.shape[1] >= 1
+              and (num_actions is None or out.shape[1] == num_actions) and bool(torch.isfinite(out).all()))
     except Exception:  # the module's own code failed on a valid batch
         ok = False
     if not ok:
-        raise InputError(f"{path}: not a pose policy: it must map (B, {NUM_OBS}) observations to (B, {NUM_ACTIONS}) "
+        width = num_actions if num_actions is not None else "T"
+        raise InputError(f"{path}: not a pose policy: it must map (B, {NUM_OBS}) observations to (B, {width}) "
                          f"finite thruster commands")
     return policy
