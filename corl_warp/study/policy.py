@@ -50,7 +50,7 @@ def load_checked_policy(path: str | Path, num_actions: int, device: str = "cpu")
 
     from ..train.policy import load_policy
 
-    net = load_policy(path, device, num_actions)
+    net = load_policy(path, device, check=False)
     width = input_size(net)
     if width is not None and width != OBS_SIZE:
         raise InputError(f"{path}: observation size: the policy's first layer takes {width} inputs, but the pose "

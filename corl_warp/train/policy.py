@@ -18,7 +18,7 @@ __all__ = ["load_policy"]
 NUM_OBS = 17  # the pose task's observations (corl_warp.train.env)
 
 
-def load_policy(path: str | Path, device: str = "cpu", num_actions: int | None = None):
+def load_policy(path: str | Path, device: str = "cpu", num_actions: int | None = None, check: bool = True):
     """The TorchScript policy in ``path`` on ``device``, in eval mode; checked to map a (1, 17) batch of
     observations to (1, T) finite commands, T = ``num_actions`` (the vehicle's thruster count) when
     given, else any T >= 1 (InputError naming the file otherwise)."""
@@ -36,6 +36,8 @@ def load_policy(path: str | Path, device: str = "cpu", num_actions: int | None =
         raise InputError(f"{path}: not a TorchScript policy ({type(e).__name__}); a training checkpoint "
                          "(model_<it>.pt) is not one: pass <out>/exported/policy.pt") from None
     policy = policy.eval()
+    if not check:  # the caller checks the sizes itself, naming them
+        return policy
     try:
         with torch.inference_mode():
             out = policy(torch.zeros(1, NUM_OBS, device=device))
