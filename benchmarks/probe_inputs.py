@@ -335,7 +335,8 @@ def _sigterm_train(w, o):
     _wait_for(o / "run" / "config.json", proc)
     time.sleep(3.0)
     proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=180)
+    out, err = proc.communicate(timeout=180)
+    err = out + err  # (train reports the interruption on stdout)
     kept = (exported / "policy.pt").read_bytes() == b"the policy of a finished run"
     ckpts = list((o / "run").glob("model_*.pt"))
     problem = "" if kept and ckpts else ("exported/policy.pt replaced" if not kept else "no checkpoint saved")
@@ -401,7 +402,7 @@ def probes() -> list[Probe]:
     for f, words in (("cmds_big.csv", ("row 1", "cmd0")), ("cmds_nan.csv", ("row 1", "cmd0")),
                      ("cmds_back.csv", ("row 3", "'t'")), ("cmds_no5.csv", ("cmd5",)), ("cmds_6.csv", ("cmd6",)),
                      ("cmds_dup.csv", ("cmd0",)), ("cmds_empty.csv", ("cmds_empty.csv",)),
-                     ("cmds_one.csv", ("span no time",)), ("cmds_time.csv", ("row 2", "'t'")),
+                     ("cmds_one.csv", ("spans no time",)), ("cmds_time.csv", ("row 2", "'t'")),
                      ("missing.csv", ("missing.csv",))):
         add(Probe(f"simulate --commands {f}", sub(S, commands="{w}/" + f), words=(f,) + words,
                   outputs=("{o}/log.csv",)))

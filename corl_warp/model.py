@@ -170,7 +170,10 @@ def load_model(path: str | Path) -> HydroModel:
         vpath = resolve_asset(vname, relative_to=path.resolve().parent)
     except InputError as e:
         raise InputError(f"{at(None, 'vehicle')}: {e}") from None
-    vehicle = load_vehicle(vpath)
+    try:
+        vehicle = load_vehicle(vpath)
+    except InputError as e:  # the model file and line that name the vehicle, then the USD's own message
+        raise InputError(f"{at(None, 'vehicle')}: vehicle: {e}" if "vehicle" in doc else str(e)) from None
     if not doc.get("effect"):
         raise InputError(f"{path}: no [[effect]] table: a model file names at least one effect "
                          f"(docs/spec/effects.md)" + ("; the file is empty" if not text.strip() else ""))

@@ -220,7 +220,7 @@ def test_simulate_refuses_commands_spanning_no_time(files, tmp_path, capsys):
     pd.DataFrame([[3.0, 0, 0, 0, 0, 0, 0]], columns=CMDS).to_csv(cmds, index=False)
     rc, err = run_cli(["simulate", "--model", files["model"], "--commands", cmds, "--out", tmp_path / "o.csv"],
                       capsys)
-    assert rc == 1 and "span no time" in err
+    assert rc == 1 and "spans no time" in err and str(cmds) in err
     rc, _ = run_cli(["simulate", "--model", files["model"], "--commands", cmds, "--out", tmp_path / "o.csv",
                      "--duration", "0.1"], capsys)
     assert rc == 0 and len(pd.read_csv(tmp_path / "o.csv")) == 6

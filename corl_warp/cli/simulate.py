@@ -40,6 +40,10 @@ def run_simulate(args) -> int:
     log_format(args.out)
     model = load_model(args.model)
     t, cmd = read_commands(args.commands, model.vehicle.num_thrusters)
+    if args.duration is None and len(t) < 2:
+        from ..errors import InputError
+
+        raise InputError(f"{args.commands}: a single row spans no time: give --duration")
     log = simulate_commands(model, t, cmd, dt=args.dt, substeps=args.substeps, duration=args.duration,
                             device=_device(args))
     write_log(log, args.out)
