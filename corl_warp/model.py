@@ -192,10 +192,12 @@ def load_model(path: str | Path) -> HydroModel:
         if any(e.name == name for e in effects):
             raise InputError(f"{at(k, 'name')}: effect '{name}' appears twice")
         try:
-            effects.append(make_effect(name, vehicle, values, where=f"effect '{name}'"))
+            effect = make_effect(name, vehicle, values, where=f"effect '{name}'")
         except InputError as e:
             bad = _bad_key(str(e), values)
             raise InputError(f"{at(k, bad or 'name')}: {e}") from None
+        effect.where = f"{at(k, 'name')}: effect '{name}'"  # later errors (a simulator's world count) name it too
+        effects.append(effect)
     return HydroModel(vehicle, effects, path.resolve(), doc.get("description", ""))
 
 

@@ -58,7 +58,7 @@ def read_commands(path, num_thrusters: int) -> tuple[np.ndarray, np.ndarray]:
     import re
     from pathlib import Path
 
-    from .io.validate import TIME_LIMIT
+    from .io.validate import TIME_LIMIT, csv_header
 
     path = Path(path)
     if not path.is_file():
@@ -68,11 +68,10 @@ def read_commands(path, num_thrusters: int) -> tuple[np.ndarray, np.ndarray]:
             df = pd.read_parquet(path)
             names = [str(c).strip() for c in df.columns]
         else:
-            import csv
-
-            with open(path, newline="", encoding="utf-8-sig") as f:
-                names = [h.strip() for h in (next(csv.reader(f), None) or [])]
+            names = csv_header(path, "t, cmd0..cmdK")  # one name per column, every row as wide as the header
             df = pd.read_csv(path, skipinitialspace=True, encoding="utf-8-sig", dtype=str, keep_default_na=False)
+    except InputError:
+        raise
     except Exception as e:  # parser and decoding errors: at the boundary, with the file
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise InputError(f"{path}: cannot be read as a command table ({first})") from None

@@ -66,7 +66,7 @@ def corrupted_csv(draw, text: str) -> bytes:
     for _ in range(draw(st.integers(1, 3))):
         op = draw(st.sampled_from(["cell", "cell", "cell", "float", "drop_col", "dup_col", "drop_row", "dup_row",
                                    "swap_rows", "header", "sep", "blank", "quote", "encoding", "bytes",
-                                   "truncate", "short_row", "long_row"]))
+                                   "truncate", "short_row", "long_row", "long_rows"]))
         if not rows or not rows[0]:
             break
         n_rows, n_cols = len(rows), max(len(r) for r in rows)
@@ -108,9 +108,11 @@ def corrupted_csv(draw, text: str) -> bytes:
             rows[r] = rows[r][:-1]
         elif op == "long_row" and r > 0:
             rows[r] = rows[r] + ["1"]
+        elif op == "long_rows":  # every data row one field longer (pandas took the first as an index)
+            rows = rows[:1] + [row + [draw(st.sampled_from(["", "1"]))] for row in rows[1:]]
     out = "\n".join(",".join(row) for row in rows) + "\n"
     if encoding == "latin-1+":
-        data = ("\u00e9" + out).encode("latin-1")
+        data = ("\u00e9" + out).encode("latin-1", errors="replace")
     elif encoding == "utf-8+bad":
         data = out.encode() + b"\xff\xfe\x80"
     else:
@@ -235,7 +237,7 @@ LOG_TEXT = "\n".join(EXAMPLE_LOGS[0].read_text().splitlines()[:31]) + "\n"
 
 
 def check_log(data: bytes) -> None:
-    from corl_warp.io.logs import LIMITS, read_log
+    from corl_warp.io.logs import LIMITS, command_columns, read_log
 
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "log.csv"
@@ -246,18 +248,21 @@ def check_log(data: bytes) -> None:
         except InputError as e:
             assert names_file(e, path), e
         else:
-            values = df[LOG_NUMERIC].to_numpy(np.float64)
+            header, rows = reference_rows(data)
+            cmds = command_columns(df)  # as many thrusters as the header names, cmd0 upwards
+            assert cmds == [f"cmd{k}" for k in range(len(cmds))] and set(cmds) <= set(header)
+            numeric = LOG_NUMERIC[:14] + cmds
+            values = df[numeric].to_numpy(np.float64)
             assert np.isfinite(values).all()
             assert all((df[c].abs() <= lim).all() for c, lim in LIMITS.items())
-            header, rows = reference_rows(data)
             assert len(rows) == len(df)
-            ref = {c: reference_column(header, rows, c) for c in LOG_NUMERIC}
+            ref = {c: reference_column(header, rows, c) for c in numeric}
             for c in ["t", "x", "y", "z", "u", "v", "w", "p", "q", "r"]:
                 np.testing.assert_allclose(df[c].to_numpy(), ref[c], rtol=1e-15)
             q = np.stack([ref[c] for c in ("qx", "qy", "qz", "qw")], axis=1)
             np.testing.assert_allclose(df[["qx", "qy", "qz", "qw"]].to_numpy(), q / np.linalg.norm(q, axis=1)[:, None],
                                        rtol=1e-12, atol=1e-15)
-            for c in LOG_NUMERIC[-6:]:
+            for c in cmds:
                 np.testing.assert_allclose(df[c].to_numpy(), np.clip(ref[c], -1, 1), rtol=1e-15)
             assert (np.diff(df["t"].to_numpy())[df["trial"].to_numpy()[1:] == df["trial"].to_numpy()[:-1]] > 0).all()
         assert sha(path) == before
@@ -292,7 +297,7 @@ def test_fuzz_log_parquet(data):
         except InputError as e:
             assert names_file(e, path), e
         else:
-            assert np.isfinite(out[LOG_NUMERIC].to_numpy(np.float64)).all()
+            assert np.isfinite(out.select_dtypes("number").to_numpy(np.float64)).all()
             np.testing.assert_allclose(out["t"].to_numpy(), pd.to_numeric(bad["t"]).to_numpy(np.float64))
         assert sha(path) == before
 
@@ -428,8 +433,12 @@ def check_model(data: bytes, wrench: bool) -> None:
                 from corl_warp.simulator import Simulator
 
                 nu = np.random.default_rng(0).uniform(-2, 2, (8, 6)).astype(np.float32)
-                w = Simulator(model, num_worlds=8, device="cpu", check_every=0).hydro_wrench(nu)
-                assert np.isfinite(w).all()
+                try:  # per-world rows (``volume = [1, 2]``) that are not one per world are refused here
+                    w = Simulator(model, num_worlds=8, device="cpu", check_every=0).hydro_wrench(nu)
+                except InputError as e:
+                    assert names_file(e, path), e
+                else:
+                    assert np.isfinite(w).all()
         assert sha(path) == before
 
 

@@ -557,5 +557,44 @@ def test_log_csv_with_a_duplicate_column_is_refused(tmp_path):
     dup = df.iloc[:, list(range(k + 1)) + [k] + list(range(k + 1, len(cols)))]
     dup.columns = cols[:k + 1] + ["u"] + cols[k + 1:]
     dup.to_csv(tmp_path / "dup.csv", index=False)
-    with pytest.raises(InputError, match=r"dup\.csv: column\(s\) 'u' appear more than once"):
+    with pytest.raises(InputError, match=r"dup\.csv: duplicate column name\(s\) in the header: 'u'"):
         read_log(tmp_path / "dup.csv")
+
+
+# -- found by tests/test_fuzz_inputs.py ------------------------------------------------------------
+@pytest.mark.parametrize("data, words", [
+    (b"\n", "line 1 is empty"),  # was pandas.errors.EmptyDataError
+    ("u,v,w,p,q,r,Fx,Fy,Fz,Mx,My,Mz\n".encode("utf-16"), "not a UTF-8 text file"),  # was UnicodeDecodeError
+    (b"u,v,w,p,q,r\n1,2,3,4,5,6,7\n1,2,3,4,5,6\n", "line 2: 7 field"),  # pandas shifted such rows silently
+    (b"u,v,w,p,q,r\n1,2,3,4,5,6\n1,2,3,4,5,6,7\n", "line 3: 7 field"),
+])
+def test_table_csv_that_is_not_a_table(tmp_path, data, words):
+    from corl_warp.io.logs import read_log
+    from corl_warp.io.tables import read_wrench_table
+
+    (tmp_path / "t.csv").write_bytes(data)
+    with pytest.raises(InputError, match=rf"t\.csv: .*{words}"):
+        read_wrench_table(tmp_path / "t.csv", require_wrench=False)
+    with pytest.raises(InputError, match=rf"t\.csv: .*{words}"):  # the same check for logs
+        read_log(tmp_path / "t.csv")
+
+
+def test_usd_whose_error_quotes_non_utf8_bytes(tmp_path):
+    from corl_warp.vehicle import load_vehicle
+
+    p = tmp_path / "v.usda"  # USD's error message quotes the bad bytes; str() of it failed
+    p.write_bytes(b"#usda\x80 1.0\n" + REFERENCE_VEHICLE.read_bytes()[11:])
+    with pytest.raises(InputError, match=r"v\.usda: not a readable USD file"):
+        load_vehicle(p)
+
+
+def test_per_world_rows_not_matching_the_worlds_name_the_model_line(tmp_path):
+    from corl_warp.model import load_model
+    from corl_warp.simulator import Simulator
+
+    p = tmp_path / "m.toml"
+    p.write_text('[[effect]]\nname = "buoyancy"\nvolume = [0.025, 0.026]\n')  # two worlds' volumes
+    model = load_model(p)
+    Simulator(model, num_worlds=2, device="cpu", check_every=0)  # one per world: fine
+    with pytest.raises(InputError, match=rf"{p}, line 2: effect 'buoyancy': parameter 'volume' has 2 rows"):
+        Simulator(model, num_worlds=3, device="cpu", check_every=0)

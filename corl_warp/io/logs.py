@@ -33,7 +33,7 @@ import pandas as pd
 from ..assets import locate
 from ..errors import InputError
 from .atomic import write_frame
-from .validate import POSITION_LIMIT, RATE_LIMIT, SPEED_LIMIT, TIME_LIMIT
+from .validate import POSITION_LIMIT, RATE_LIMIT, SPEED_LIMIT, TIME_LIMIT, csv_header
 
 __all__ = [
     "STATE_COLUMNS",
@@ -108,7 +108,7 @@ def read_log(path: str | os.PathLike, *, max_gap: float = DEFAULT_MAX_GAP) -> pd
         raise InputError(f"{path}: log file does not exist")
     try:
         if fmt == "csv":
-            _check_header(path)
+            csv_header(path)  # one name per column, every row as wide as the header
             df = pd.read_csv(path, dtype={"trial": str}, skipinitialspace=True, encoding="utf-8-sig")
         else:
             df = pd.read_parquet(path)
@@ -117,22 +117,6 @@ def read_log(path: str | os.PathLike, *, max_gap: float = DEFAULT_MAX_GAP) -> pd
     except Exception as e:  # parser errors: report them at the boundary, with the file
         raise InputError(f"{path}: cannot be read as {fmt.upper()}: {e}") from e
     return validate_log(df, source=str(path), max_gap=max_gap)
-
-
-def _check_header(path: Path) -> None:
-    """Duplicate names in a CSV header (pandas would rename the second ``u`` to ``u.1`` and drop it)."""
-    import csv
-    import gzip
-
-    opener = gzip.open if str(path).lower().endswith(".gz") else open
-    with opener(path, "rt", newline="", encoding="utf-8-sig") as f:
-        header = next(csv.reader(f), None)
-    if not header:
-        raise InputError(f"{path}: empty file (expected a header row naming the columns)")
-    names = [h.strip() for h in header]
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        raise InputError(f"{path}: column(s) {', '.join(repr(d) for d in dup)} appear more than once in the header")
 
 
 def _where(source: str, row: int, column: str, more: int = 0) -> str:

@@ -35,7 +35,7 @@ import pandas as pd
 from ..assets import locate
 from ..errors import InputError
 from .atomic import write_frame
-from .validate import RATE_LIMIT, SPEED_LIMIT, WRENCH_LIMIT
+from .validate import RATE_LIMIT, SPEED_LIMIT, WRENCH_LIMIT, csv_header
 
 __all__ = [
     "VELOCITY_COLUMNS",
@@ -92,24 +92,16 @@ class _Rows:
 
 
 def _read_csv(path: Path) -> tuple[pd.DataFrame, _Rows]:
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as f:
-            header = next(csv.reader(f), None)
-    except UnicodeDecodeError as e:
-        raise InputError(f"{path}: not a UTF-8 text file (byte {e.start}); save the table as UTF-8 CSV") from None
-    except csv.Error as e:
-        raise InputError(f"{path}: malformed CSV header: {e}") from None
-    if header is None:
-        raise InputError(f"{path}: empty file (expected a header row naming the columns {', '.join(REQUIRED_COLUMNS)})")
-    names = [h.strip() for h in header]
-    _check_duplicates(path, names)
+    names = csv_header(path, ", ".join(REQUIRED_COLUMNS))  # shape checked: one name each, rows as wide
     try:
         df = pd.read_csv(path, dtype=str, keep_default_na=False, na_filter=False, skip_blank_lines=False,
                          skipinitialspace=True, encoding="utf-8-sig")
-    except pd.errors.ParserError as e:
+    except (pd.errors.ParserError, pd.errors.EmptyDataError) as e:
         raise InputError(f"{path}: malformed CSV: {e}") from None
     except UnicodeDecodeError as e:
         raise InputError(f"{path}: not a UTF-8 text file ({e})") from None
+    if len(df.columns) != len(names):  # pandas took a column as the index: rows longer than the header
+        raise InputError(f"{path}: malformed CSV: data rows have more fields than the header's {len(names)}")
     df.columns = names
     # Line of each data row: header is line 1 (no multi-line quoted fields in numeric tables).
     lines = np.arange(len(df)) + 2

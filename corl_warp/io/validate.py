@@ -41,7 +41,7 @@ from ..errors import InputError
 __all__ = [
     "FLOAT32_MAX", "PARAM_LIMIT", "SPEED_LIMIT", "RATE_LIMIT", "WRENCH_LIMIT", "POSITION_LIMIT", "TIME_LIMIT",
     "MAX_STEPS", "number", "finite_float", "positive_float", "nonneg_float", "fraction", "positive_int",
-    "nonneg_int", "port", "check_magnitude", "check_steps", "distinct_files",
+    "nonneg_int", "port", "check_magnitude", "check_steps", "distinct_files", "csv_header",
 ]
 
 FLOAT32_MAX = float(np.finfo(np.float32).max)  # about 3.4e38
@@ -175,3 +175,38 @@ def distinct_files(paths, what: str = "file") -> None:
                 how = "given twice" if same else f"holds the same data as {what} '{name}'"
                 raise InputError(f"{what} '{p}' {how}: each {what} counts once (remove the repeat)")
         seen.append((str(p), path, digest))
+
+
+def csv_header(path: str | os.PathLike, expected: str = "") -> list[str]:
+    """The column names of a CSV file (stripped), after checking its shape with the stdlib reader: UTF-8
+    text (a BOM is allowed; ``.gz`` is decompressed), a non-empty header naming each column once, and
+    every row holding as many fields as the header (pandas would shift the values of a longer row into
+    the wrong columns, or drop them). Blank lines are allowed. InputError names the file and the line;
+    ``expected`` describes the header in the message for an empty file."""
+    import csv
+    import gzip
+
+    path = Path(path)
+    opener = gzip.open if str(path).lower().endswith(".gz") else open
+    want = f" (expected a header row naming the columns{': ' + expected if expected else ''})"
+    try:
+        with opener(path, "rt", newline="", encoding="utf-8-sig") as f:
+            reader = csv.reader(f)
+            header = next(reader, None)
+            if header is None:
+                raise InputError(f"{path}: empty file{want}")
+            names = [h.strip() for h in header]
+            if not any(names):
+                raise InputError(f"{path}: line 1 is empty{want}")
+            dup = sorted({n for n in names if names.count(n) > 1})
+            if dup:
+                raise InputError(f"{path}: duplicate column name(s) in the header: {', '.join(repr(d) for d in dup)}")
+            for row in reader:
+                if len(row) != len(names) and any(c.strip() for c in row):
+                    raise InputError(f"{path}: line {reader.line_num}: {len(row)} field(s), but the header names "
+                                     f"{len(names)} columns")
+    except UnicodeDecodeError as e:
+        raise InputError(f"{path}: not a UTF-8 text file (byte {e.start}); save it as UTF-8 CSV") from None
+    except (csv.Error, EOFError, gzip.BadGzipFile) as e:
+        raise InputError(f"{path}: malformed CSV ({e})") from None
+    return names
