@@ -540,6 +540,7 @@ def probes() -> list[Probe]:
     add(Probe("view: a port in use", lambda w, o: _port_in_use(w, o), words=("in use",)))
     for opt, val in (("port", "70000"), ("duration", "nan"), ("commands", "nan,0,0,0,0,0"), ("commands", "2,0,0,0,0,0")):
         add(Probe(f"view --{opt} {val}", sub(V, **{opt: val}), words=(f"--{opt}",)))
+    add(Probe("view --scene a file that is not USD", sub(V, scene="{w}/random.usda"), words=("random.usda", "USD")))
     add(Probe("view --log a missing file", ["view", "--log", "{w}/nope.csv", "--port", "0", "--duration", "0.2"],
               words=("nope.csv",)))
     add(Probe("view --log steps.csv for 0.2 s", ["view", "--log", "{w}/steps.csv", "--port", "0", "--duration", "0.2"],

@@ -20,7 +20,7 @@ from .rotations import quat_to_matrix
 
 # REFERENCE_VEHICLE and resolve_asset live in corl_warp.assets; they are named here too because a
 # vehicle is where a user looks for them.
-__all__ = ["Vehicle", "load_vehicle", "resolve_asset", "REFERENCE_VEHICLE"]
+__all__ = ["Vehicle", "load_vehicle", "open_stage", "resolve_asset", "REFERENCE_VEHICLE"]
 
 
 @dataclass(frozen=True, repr=False)
@@ -134,7 +134,7 @@ def _usd_reason(message: str, path: Path) -> str:
     return re.sub(r"pxrInternal\w*::", "", first).strip()
 
 
-def _open_stage(path: Path):
+def open_stage(path: Path):
     """The USD stage of ``path``; InputError (with USD's reason, and the line where it says one) for a
     file that is not USD, truncated or unreadable."""
     from pxr import Tf, Usd
@@ -160,7 +160,7 @@ def load_vehicle(path: str | Path) -> Vehicle:
     path = locate(path)
     if not path.is_file():
         raise InputError(f"vehicle USD '{path}' " + ("is a folder" if path.is_dir() else "does not exist"))
-    stage = _open_stage(path)
+    stage = open_stage(path)
     bodies = [p for p in stage.Traverse() if p.HasAPI(UsdPhysics.RigidBodyAPI)]
     if len(bodies) != 1:
         raise InputError(f"{path}: expected exactly one prim with PhysicsRigidBodyAPI, found {len(bodies)}")

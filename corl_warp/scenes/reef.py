@@ -435,14 +435,14 @@ def scene_path(name_or_path: str | Path) -> Path:
 def read_scene(path: str | Path) -> Scene:
     """Read a scene USD (any stage of triangle or polygon meshes; the ``corl:scene`` vocabulary
     is optional) into numpy meshes in world coordinates with per-vertex colours."""
-    from pxr import Usd, UsdGeom
+    from pxr import UsdGeom
+
+    from ..vehicle import open_stage
 
     path = scene_path(path) if str(path) in SCENES else locate(path)
     if not path.is_file():
         raise InputError(f"scene USD '{path}' does not exist")
-    stage = Usd.Stage.Open(str(path))
-    if stage is None:
-        raise InputError(f"{path}: not a readable USD stage")
+    stage = open_stage(path)  # InputError naming the file for one that is not USD or is truncated
     root = stage.GetDefaultPrim() or stage.GetPseudoRoot()
 
     def get(name, default):
@@ -456,11 +456,11 @@ def read_scene(path: str | Path) -> Scene:
             continue
         where = f"{path}: mesh {prim.GetPath()}"
         m = UsdGeom.Mesh(prim)
-        pts = np.asarray(m.GetPointsAttr().Get(), dtype=np.float64)
-        counts = np.asarray(m.GetFaceVertexCountsAttr().Get(), dtype=np.int64)
-        idx = np.asarray(m.GetFaceVertexIndicesAttr().Get(), dtype=np.int64)
-        if len(pts) == 0 or len(counts) == 0:
-            raise InputError(f"{where} has no points or faces")
+        pts = np.asarray(m.GetPointsAttr().Get() or [], dtype=np.float64).reshape(-1, 3)
+        counts = np.asarray(m.GetFaceVertexCountsAttr().Get() or [], dtype=np.int64).reshape(-1)
+        idx = np.asarray(m.GetFaceVertexIndicesAttr().Get() or [], dtype=np.int64).reshape(-1)
+        if len(pts) == 0 or len(counts) == 0 or not np.isfinite(pts).all():
+            raise InputError(f"{where} has no points or faces, or a point that is not finite")
         if counts.sum() != len(idx) or np.any(counts < 3) or idx.min() < 0 or idx.max() >= len(pts):
             raise InputError(f"{where}: faceVertexCounts/faceVertexIndices are inconsistent")
         # fan-triangulate polygons
