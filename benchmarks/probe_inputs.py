@@ -554,6 +554,17 @@ def _hashes(w: Path) -> dict[str, str]:
             if p.is_file() and "out" not in p.relative_to(w).parts[:1] and ".bake" not in p.name}
 
 
+def _restore(w: Path, backup: Path) -> None:
+    """Put back every workspace file a probe changed or removed; remove what it added outside out/."""
+    now, want = _hashes(w), _hashes(backup)
+    for rel, h in want.items():
+        if now.get(rel) != h:
+            (w / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(backup / rel, w / rel)
+    for rel in set(now) - set(want):
+        (w / rel).unlink(missing_ok=True)
+
+
 def run_probe(p: Probe, w: Path, o: Path) -> Outcome:
     from corl_warp.cli import main
 
@@ -561,6 +572,7 @@ def run_probe(p: Probe, w: Path, o: Path) -> Outcome:
     if p.setup:
         p.setup(w, o)
     before = _hashes(w)
+    temps_before = {str(q) for q in w.rglob("*") if ".tmp-" in q.name}  # (a planted one, in setup)
     fmt = lambda a: str(a).format(w=w, o=o)  # noqa: E731
     stdout, stderr = io.StringIO(), io.StringIO()
     rc, problem = None, ""
@@ -586,7 +598,7 @@ def run_probe(p: Probe, w: Path, o: Path) -> Outcome:
     changed = [k for k in before if before[k] != after.get(k)]
     if changed:
         return Outcome(p.name, "wrong", f"input changed: {changed}")
-    temps = [str(q) for q in list(w.rglob("*")) + list(o.rglob("*")) if ".tmp-" in q.name]
+    temps = [str(q) for q in list(w.rglob("*")) if ".tmp-" in q.name and str(q) not in temps_before]
     if temps:
         return Outcome(p.name, "wrong", f"temporary files left: {temps}")
     if problem:
@@ -626,6 +638,8 @@ def main(argv=None) -> int:
     w = base / "w"
     w.mkdir()
     make_workspace(w)
+    backup = base / "pristine"
+    shutil.copytree(w, backup)
     outcomes = []
     todo = [p for p in probes() if args.only is None or args.only in p.name]
     t0 = time.time()
@@ -634,6 +648,7 @@ def main(argv=None) -> int:
             outcomes.append(Outcome(p.name, "wrong", "a crafted file's code ran"))
             break
         res = run_probe(p, w, w / "out" / f"p{k:03d}")
+        _restore(w, backup)  # a probe that damaged the workspace does not spoil the next ones
         outcomes.append(res)
         print(f"[{res.verdict:>13}] {p.name}: {res.detail}", flush=True)
     counts = {v: sum(o.verdict == v for o in outcomes) for v in ("clear error", "correct", "wrong", "traceback")}
