@@ -335,7 +335,8 @@ def _sigterm_train(w, o):
     _wait_for(o / "run" / "config.json", proc)
     time.sleep(3.0)
     proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=180)
+    out, err = proc.communicate(timeout=180)
+    err = out + err  # (train reports the interruption on stdout)
     kept = (exported / "policy.pt").read_bytes() == b"the policy of a finished run"
     ckpts = list((o / "run").glob("model_*.pt"))
     problem = "" if kept and ckpts else ("exported/policy.pt replaced" if not kept else "no checkpoint saved")
@@ -401,7 +402,7 @@ def probes() -> list[Probe]:
     for f, words in (("cmds_big.csv", ("row 1", "cmd0")), ("cmds_nan.csv", ("row 1", "cmd0")),
                      ("cmds_back.csv", ("row 3", "'t'")), ("cmds_no5.csv", ("cmd5",)), ("cmds_6.csv", ("cmd6",)),
                      ("cmds_dup.csv", ("cmd0",)), ("cmds_empty.csv", ("cmds_empty.csv",)),
-                     ("cmds_one.csv", ("span no time",)), ("cmds_time.csv", ("row 2", "'t'")),
+                     ("cmds_one.csv", ("spans no time",)), ("cmds_time.csv", ("row 2", "'t'")),
                      ("missing.csv", ("missing.csv",))):
         add(Probe(f"simulate --commands {f}", sub(S, commands="{w}/" + f), words=(f,) + words,
                   outputs=("{o}/log.csv",)))
@@ -539,6 +540,7 @@ def probes() -> list[Probe]:
     add(Probe("view: a port in use", lambda w, o: _port_in_use(w, o), words=("in use",)))
     for opt, val in (("port", "70000"), ("duration", "nan"), ("commands", "nan,0,0,0,0,0"), ("commands", "2,0,0,0,0,0")):
         add(Probe(f"view --{opt} {val}", sub(V, **{opt: val}), words=(f"--{opt}",)))
+    add(Probe("view --scene a file that is not USD", sub(V, scene="{w}/random.usda"), words=("random.usda", "USD")))
     add(Probe("view --log a missing file", ["view", "--log", "{w}/nope.csv", "--port", "0", "--duration", "0.2"],
               words=("nope.csv",)))
     add(Probe("view --log steps.csv for 0.2 s", ["view", "--log", "{w}/steps.csv", "--port", "0", "--duration", "0.2"],
@@ -552,6 +554,17 @@ def _hashes(w: Path) -> dict[str, str]:
             if p.is_file() and "out" not in p.relative_to(w).parts[:1] and ".bake" not in p.name}
 
 
+def _restore(w: Path, backup: Path) -> None:
+    """Put back every workspace file a probe changed or removed; remove what it added outside out/."""
+    now, want = _hashes(w), _hashes(backup)
+    for rel, h in want.items():
+        if now.get(rel) != h:
+            (w / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(backup / rel, w / rel)
+    for rel in set(now) - set(want):
+        (w / rel).unlink(missing_ok=True)
+
+
 def run_probe(p: Probe, w: Path, o: Path) -> Outcome:
     from corl_warp.cli import main
 
@@ -559,6 +572,7 @@ def run_probe(p: Probe, w: Path, o: Path) -> Outcome:
     if p.setup:
         p.setup(w, o)
     before = _hashes(w)
+    temps_before = {str(q) for q in w.rglob("*") if ".tmp-" in q.name}  # (a planted one, in setup)
     fmt = lambda a: str(a).format(w=w, o=o)  # noqa: E731
     stdout, stderr = io.StringIO(), io.StringIO()
     rc, problem = None, ""
@@ -584,7 +598,7 @@ def run_probe(p: Probe, w: Path, o: Path) -> Outcome:
     changed = [k for k in before if before[k] != after.get(k)]
     if changed:
         return Outcome(p.name, "wrong", f"input changed: {changed}")
-    temps = [str(q) for q in list(w.rglob("*")) + list(o.rglob("*")) if ".tmp-" in q.name]
+    temps = [str(q) for q in list(w.rglob("*")) if ".tmp-" in q.name and str(q) not in temps_before]
     if temps:
         return Outcome(p.name, "wrong", f"temporary files left: {temps}")
     if problem:
@@ -624,6 +638,8 @@ def main(argv=None) -> int:
     w = base / "w"
     w.mkdir()
     make_workspace(w)
+    backup = base / "pristine"
+    shutil.copytree(w, backup)
     outcomes = []
     todo = [p for p in probes() if args.only is None or args.only in p.name]
     t0 = time.time()
@@ -632,6 +648,7 @@ def main(argv=None) -> int:
             outcomes.append(Outcome(p.name, "wrong", "a crafted file's code ran"))
             break
         res = run_probe(p, w, w / "out" / f"p{k:03d}")
+        _restore(w, backup)  # a probe that damaged the workspace does not spoil the next ones
         outcomes.append(res)
         print(f"[{res.verdict:>13}] {p.name}: {res.detail}", flush=True)
     counts = {v: sum(o.verdict == v for o in outcomes) for v in ("clear error", "correct", "wrong", "traceback")}

@@ -170,7 +170,10 @@ def load_model(path: str | Path) -> HydroModel:
         vpath = resolve_asset(vname, relative_to=path.resolve().parent)
     except InputError as e:
         raise InputError(f"{at(None, 'vehicle')}: {e}") from None
-    vehicle = load_vehicle(vpath)
+    try:
+        vehicle = load_vehicle(vpath)
+    except InputError as e:  # the model file and line that name the vehicle, then the USD's own message
+        raise InputError(f"{at(None, 'vehicle')}: vehicle: {e}" if "vehicle" in doc else str(e)) from None
     if not doc.get("effect"):
         raise InputError(f"{path}: no [[effect]] table: a model file names at least one effect "
                          f"(docs/spec/effects.md)" + ("; the file is empty" if not text.strip() else ""))
@@ -189,10 +192,12 @@ def load_model(path: str | Path) -> HydroModel:
         if any(e.name == name for e in effects):
             raise InputError(f"{at(k, 'name')}: effect '{name}' appears twice")
         try:
-            effects.append(make_effect(name, vehicle, values, where=f"effect '{name}'"))
+            effect = make_effect(name, vehicle, values, where=f"effect '{name}'")
         except InputError as e:
             bad = _bad_key(str(e), values)
             raise InputError(f"{at(k, bad or 'name')}: {e}") from None
+        effect.where = f"{at(k, 'name')}: effect '{name}'"  # later errors (a simulator's world count) name it too
+        effects.append(effect)
     return HydroModel(vehicle, effects, path.resolve(), doc.get("description", ""))
 
 

@@ -18,7 +18,7 @@ from .assets import locate
 from .errors import InputError
 from .rotations import quat_to_matrix
 
-__all__ = ["Vehicle", "load_vehicle"]
+__all__ = ["Vehicle", "load_vehicle", "open_stage"]
 
 
 @dataclass(frozen=True, repr=False)
@@ -132,7 +132,7 @@ def _usd_reason(message: str, path: Path) -> str:
     return re.sub(r"pxrInternal\w*::", "", first).strip()
 
 
-def _open_stage(path: Path):
+def open_stage(path: Path):
     """The USD stage of ``path``; InputError (with USD's reason, and the line where it says one) for a
     file that is not USD, truncated or unreadable."""
     from pxr import Tf, Usd
@@ -158,7 +158,7 @@ def load_vehicle(path: str | Path) -> Vehicle:
     path = locate(path)
     if not path.is_file():
         raise InputError(f"vehicle USD '{path}' " + ("is a folder" if path.is_dir() else "does not exist"))
-    stage = _open_stage(path)
+    stage = open_stage(path)
     bodies = [p for p in stage.Traverse() if p.HasAPI(UsdPhysics.RigidBodyAPI)]
     if len(bodies) != 1:
         raise InputError(f"{path}: expected exactly one prim with PhysicsRigidBodyAPI, found {len(bodies)}")
