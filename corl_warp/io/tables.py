@@ -24,7 +24,6 @@ line 1; for Parquet "row k", both 1-based.
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 from pathlib import Path
