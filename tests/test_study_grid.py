@@ -83,9 +83,13 @@ def test_train_config_of_a_cell():
     tank = train_config("assets/models/box.toml", "balanced", 0, CPU_RECIPE, "/tmp/x", "cpu")
     assert tank.env.reward_overrides == SHAPING and tank.env.reward_scale == pytest.approx(1.0)
     assert (tank.env.dr_volume_frac, tank.env.dr_cob_radius) == (0.01, 0.01)
-    assert (tank.policy.std_anneal_start, tank.policy.std_anneal_end) == (0.30, 0.55)
-    assert tank.save_interval == CPU_RECIPE.plateau.validate_every
-    assert CPU_RECIPE.hold_iteration() == 800  # 0.55 * 1400 = 770, on the 50-iteration checkpoint grid
+    assert (tank.policy.std_anneal_start, tank.policy.std_anneal_end) == (0.5, 1.0)  # the main job's schedule
+    assert tank.iterations == 1200 and tank.ppo.desired_kl == 0.01 and tank.save_interval == 50
+    # validated: from 75% of the plan on, every 50 iterations on a grid through the plan's last one, and the
+    # last one allowed
+    its = [it for it in range(CPU_RECIPE.max_iterations + 100) if CPU_RECIPE.validates(it)]
+    assert its == list(range(949, 1800, 50))
+    assert its[:6] == [949, 999, 1049, 1099, 1149, 1199] and its[-1] == 1799
 
 
 # -- the grid ----------------------------------------------------------------------------------------
@@ -167,7 +171,10 @@ def test_a_killed_study_finishes_only_what_was_left(tmp_path):
     after = cell_log.split(f"resumed from {ckpt}")[1]
     assert "it 1/" not in after  # not trained again from the start
     result = json.loads((second / "result.json").read_text())
-    assert result["status"] == "done" and [v["it"] for v in result["validations"]] == [8, 11]
+    # planned 12, most 18 (1.5 x); validated at 11 (the plan's end), then, with no plateau after one
+    # validation, at 15 and at 17 (the last allowed)
+    assert result["status"] == "done" and [v["it"] for v in result["validations"]] == [11, 15, 17]
+    assert result["plateau"]["iterations_run"] == 18 and result["plateau"]["stopped_by"] == "budget"
     assert (out / "report.md").is_file() and (out / "report.html").is_file()
     assert "tank-linear-balanced-s0" in (out / "report.md").read_text()
 

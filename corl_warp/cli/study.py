@@ -36,7 +36,10 @@ def register(subparsers) -> None:
     p.add_argument("--timeout", type=float, default=None, help="seconds per mission segment (default 60)")
     small = p.add_argument_group("recipe (defaults: the device's; for small trial runs)")
     small.add_argument("--envs", type=int, default=None, help="parallel worlds per training")
-    small.add_argument("--iterations", type=int, default=None, help="iteration budget per cell")
+    small.add_argument("--iterations", type=int, default=None, help="planned iterations per cell (the action-noise "
+                       "schedule spans them)")
+    small.add_argument("--max-iterations", type=int, default=None, help="most iterations per cell (default: 1.5 x "
+                       "the planned)")
     small.add_argument("--validate-every", type=int, default=None, help="iterations between validations")
     small.add_argument("--episodes", type=int, default=None, help="validation and evaluation episodes")
     p.set_defaults(func=run)
@@ -63,7 +66,7 @@ def settings_from_args(args):
             raise InputError(f"--only: unknown drag model(s) {', '.join(unknown)} (known: {', '.join(models)})")
         models = {k: models[k] for k in keep}
     recipe = None
-    if any(v is not None for v in (args.envs, args.iterations, args.validate_every, args.episodes)):
+    if any(v is not None for v in (args.envs, args.iterations, args.max_iterations, args.validate_every, args.episodes)):
         from ..train.runner import resolve_device
 
         base = GPU_RECIPE if resolve_device(device).startswith("cuda") else CPU_RECIPE
@@ -72,7 +75,10 @@ def settings_from_args(args):
             plateau = replace(plateau, validate_every=args.validate_every)
         if args.episodes is not None:
             plateau = replace(plateau, episodes=args.episodes)
-        recipe = replace(base, envs=args.envs or base.envs, iterations=args.iterations or base.iterations,
+        planned = args.iterations or base.iterations
+        most = args.max_iterations or (int(round(planned * base.max_iterations / base.iterations))
+                                       if args.iterations else base.max_iterations)
+        recipe = replace(base, envs=args.envs or base.envs, iterations=planned, max_iterations=most,
                          eval_episodes=args.episodes or base.eval_episodes, plateau=plateau)
     return StudySettings(out=args.out, quick=args.quick, seeds=args.seeds, device=device, jobs=args.jobs,
                          plant=args.plant, models=models, recipe=recipe, runs=args.runs, timeout=args.timeout)

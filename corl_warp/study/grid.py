@@ -14,8 +14,8 @@ Cells (``--seeds K`` seeds each):
 ``quick`` keeps only the balanced tank cell of each drag model, one seed.
 
 A cell's folder ``cells/<name>/`` holds ``train/`` (:mod:`corl_warp.study.plateau`), ``eval_own.json``
-and ``eval_plant.json`` (:func:`corl_warp.train.evaluate.evaluate`; payload cells also
-``eval_own_payload.json``), ``mission/`` (:mod:`corl_warp.study.mission`) and, when all of these are
+and ``eval_plant.json`` (:func:`corl_warp.train.evaluate.evaluate`, buoyancy drawn in the training range;
+``eval_own_nominal.json`` with the nominal buoyancy; payload cells also ``eval_own_payload.json``), ``mission/`` (:mod:`corl_warp.study.mission`) and, when all of these are
 done, ``result.json``. Every step is skipped when its file exists, so a re-run does only what is
 left; a cell that raised writes ``error.txt``, is reported as failed, and the other cells go on.
 With ``jobs > 1`` cells run in separate processes (spawned: each its own CUDA context).
@@ -32,7 +32,7 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..io.atomic import atomic_write_text
-from .recipe import CPU_RECIPE, GPU_RECIPE, PAYLOAD_MASS, STUDY_MODELS, Recipe, check_recipe
+from .recipe import CPU_RECIPE, DR_NOMINAL, GPU_RECIPE, PAYLOAD_MASS, STUDY_MODELS, Recipe, check_recipe
 
 __all__ = ["Cell", "StudySettings", "study_cells", "payload_cells", "run_cell", "run_study", "check_inputs",
            "TANK_REWARDS", "DRAGS"]
@@ -231,13 +231,17 @@ def _run_cell(cell: Cell, settings: StudySettings, cdir: Path, print_fn) -> dict
              f"{device}, {recipe.envs} worlds, at most {recipe.iterations} iterations")
     cfg = train_config(model_path, cell.reward, cell.seed, recipe, str(cdir / "train"), device,
                        payload_range=cell.payload)
-    val_kwargs = dict(episodes=recipe.plateau.episodes, seed=10_000 + cell.seed, reward=cell.reward, **tol)
+    # held-out episodes are drawn like the training episodes: buoyancy randomised in the nominal range
+    dr = dict(dr_volume_frac=DR_NOMINAL[0], dr_cob_radius=DR_NOMINAL[1])
+    val_kwargs = dict(episodes=recipe.plateau.episodes, seed=10_000 + cell.seed, reward=cell.reward, **tol, **dr)
     t0 = time.time()
     plateau = train_to_plateau(cfg, recipe, model, val_kwargs, print_fn)
     t_train = time.time() - t0
     policy = cdir / "train" / "policy.pt"
-    ev = dict(episodes=recipe.eval_episodes, seed=cell.seed, reward=cell.reward, **tol)
+    ev = dict(episodes=recipe.eval_episodes, seed=cell.seed, reward=cell.reward, **tol, **dr)
     own = _eval(cdir / "eval_own.json", ev, model, policy, device)
+    nominal = _eval(cdir / "eval_own_nominal.json", dict(ev, dr_volume_frac=0.0, dr_cob_radius=0.0), model, policy,
+                    device)
     payload = PAYLOAD_MASS if cell.payload else 0.0
     own_payload = _eval(cdir / "eval_own_payload.json", dict(ev, payload_mass=payload), model, policy,
                         device) if cell.payload else None
@@ -252,7 +256,7 @@ def _run_cell(cell: Cell, settings: StudySettings, cdir: Path, print_fn) -> dict
              f"waypoints {mission['summary']['waypoints_reached']}/{mission['summary']['reported_segments']}")
     return {"cell": asdict(cell), "name": cell.name, "status": "done", "device": device, "recipe": asdict(recipe),
             "plateau": {k: v for k, v in plateau.items() if k != "validations"},
-            "validations": plateau["validations"], "eval_own": _brief(own),
+            "validations": plateau["validations"], "eval_own": _brief(own), "eval_own_nominal": _brief(nominal),
             "eval_own_payload": _brief(own_payload) if own_payload else None, "eval_plant": _brief(on_plant),
             "mission": {"summary": mission["summary"], "folder": "mission"},
             "train_seconds_this_run": round(t_train, 1)}

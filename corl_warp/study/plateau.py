@@ -52,9 +52,10 @@ def _load_vals(path: Path) -> list[dict]:
 
 
 def train_to_plateau(cfg, recipe: Recipe, model, eval_kwargs: dict, print_fn=print) -> dict:
-    """Train ``cfg`` (a TrainConfig whose ``iterations`` is the budget) on ``model`` until the plateau rule
-    or the budget ends it; validate with :func:`corl_warp.train.evaluate.evaluate` on ``model``
-    (``eval_kwargs``: EvalConfig fields besides policy and model). Returns (and writes) plateau.json."""
+    """Train ``cfg`` (a TrainConfig whose ``iterations`` is the plan) on ``model``, validating with
+    :func:`corl_warp.train.evaluate.evaluate` on ``model`` (``eval_kwargs``: EvalConfig fields besides policy
+    and model), until the plan's end and a plateau, or ``recipe.max_iterations``. Returns (and writes)
+    plateau.json."""
     from ..train.evaluate import EvalConfig, evaluate
     from ..train.policy import load_policy
     from ..train.runner import train
@@ -67,12 +68,9 @@ def train_to_plateau(cfg, recipe: Recipe, model, eval_kwargs: dict, print_fn=pri
     (out / "val").mkdir(exist_ok=True)
     vals_path = out / "val.json"
     vals = _load_vals(vals_path)
-    plateau, budget = recipe.plateau, int(cfg.iterations)
-    hold = recipe.hold_iteration()
-    ckpt, last_it = latest_checkpoint(out)
-    state = {"stopped_by": None}
+    plateau, plan, most = recipe.plateau, int(cfg.iterations), int(recipe.max_iterations)
 
-    def validate(runner, it: int) -> float:
+    def validate(runner, it: int) -> None:
         name = f"policy_{it}.pt"
         with atomic_path(out / "val" / name) as tmp:
             runner.export_policy_to_jit(str(tmp.parent), tmp.name)
@@ -85,34 +83,34 @@ def train_to_plateau(cfg, recipe: Recipe, model, eval_kwargs: dict, print_fn=pri
         atomic_write_text(vals_path, json.dumps(vals, indent=1) + "\n")
         print_fn(f"validation at iteration {it}: held-out success {rep['success_rate']:.1%} "
                  f"({rep['successes']}/{rep['episodes']})")
-        return rep["success_rate"]
+
+    def finished(last_it: int) -> str | None:
+        if last_it >= most - 1:
+            return "budget"
+        if last_it >= plan - 1 and vals and vals[-1]["it"] >= plan - 1 and plateaued([v["success"] for v in vals], plateau):
+            return "plateau"
+        return None
 
     def on_iteration(runner, rec) -> bool:
         it = int(rec["it"])
-        if (it >= hold and (it - hold) % plateau.validate_every == 0) or it >= budget - 1:
+        if recipe.validates(it):
             validate(runner, it)
-            if it >= budget - 1:
-                state["stopped_by"] = "budget"
-                return True
-            if plateaued([v["success"] for v in vals], plateau):
-                state["stopped_by"] = "plateau"
-                return True
-        return False
+        return finished(it) is not None
 
-    if last_it < budget - 1 and not (vals and plateaued([v["success"] for v in vals], plateau) and last_it >= vals[-1]["it"]):
-        run_cfg = replace(cfg, resume=str(ckpt) if ckpt is not None else None)
-        res = train(run_cfg, model=model, print_fn=print_fn, on_iteration=on_iteration)
+    while finished(latest_checkpoint(out)[1]) is None:
+        ckpt, _ = latest_checkpoint(out)
+        res = train(replace(cfg, resume=str(ckpt) if ckpt is not None else None), model=model, print_fn=print_fn,
+                    on_iteration=on_iteration)
         if res.interrupted:
             raise KeyboardInterrupt
-        last_it = latest_checkpoint(out)[1]
+    last_it = latest_checkpoint(out)[1]
     if not vals:
         raise RuntimeError(f"{out}: training ended without a validation")
     succ = [v["success"] for v in vals]
     best = max(range(len(vals)), key=lambda i: (succ[i], vals[i]["it"]))  # ties: the later, longer-trained one
     shutil.copyfile(out / "val" / f"policy_{vals[best]['it']}.pt", out / "policy.pt")
     doc = {"best_iteration": vals[best]["it"], "best_success": succ[best], "iterations_run": last_it + 1,
-           "budget": budget, "hold_iteration": hold, "plateau": plateaued(succ, plateau),
-           "stopped_by": state["stopped_by"] or ("plateau" if plateaued(succ, plateau) else "budget"),
+           "planned": plan, "budget": most, "plateau": plateaued(succ, plateau), "stopped_by": finished(last_it),
            "validations": vals, "validation_episodes": eval_kwargs.get("episodes")}
     atomic_write_text(done, json.dumps(doc, indent=1) + "\n")
     return doc

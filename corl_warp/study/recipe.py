@@ -1,24 +1,25 @@
-"""The study's training recipe: one TrainConfig per cell, and the plateau rule that ends its training.
+"""The study's training recipe: one TrainConfig per cell, and when its training ends.
 
-The recipe starts from the CPU main job's (examples/train_sdm.py: the paper's PPO; observation
-normalisation; initial action std 0.5; entropy bonus 0.005; unclipped value loss; action-noise cap
-falling to 0.05) and changes what made it fit one model only (docs/study.md, "Why a recipe per
-model did not hold"):
+The recipe is the CPU main job's (examples/train_sdm.py: the paper's PPO; observation
+normalisation; initial action std 0.5; entropy bonus 0.005; unclipped value loss; the action-noise
+cap falling over the second half of the planned iterations to 0.05), with what makes it hold
+across drag models and reward sets (docs/study.md, "The training recipe"):
 
-- the action-noise cap falls over [30%, 55%] of the budget and then HOLDS at its floor, instead of
-  reaching it at the very last iteration: the policy is run by its mean, and its held-out success
-  swings until the noise is small, so the mean needs iterations at low noise to settle; a model
-  that learns more slowly got none;
-- training ends on a plateau, not at a fixed count: from the hold on, the policy is validated every
-  ``validate_every`` iterations on held-out episodes of its own training model (a random stream the
-  report's evaluation never uses), and training stops once ``patience`` validations in a row have
-  not beaten the best by ``min_gain``, or at the budget; the best validated policy is the cell's
-  policy;
-- the reward handed to PPO is scaled so that its largest value per step is that of the main job's
-  (3.0): the survey reward peaks at 27 per step, the tank sets at 2.4-3.0, and the critic's targets
-  (returns of up to 1/(1 - gamma) = 100 steps of reward) then have one size for every reward set;
-- a KL target of 0.02 for the adaptive learning rate (0.01 in the main job), which reached 90% held-out
-  success in 27% fewer iterations in two seeds (docs/performance.md).
+- **validation and the best policy**: over the last quarter of the planned iterations (and after),
+  every ``validate_every`` iterations the policy is validated on held-out episodes of its own
+  training model, drawn like the training episodes (buoyancy randomised in the training range)
+  from a random stream the report's evaluation never uses; the cell's policy is the best validated
+  one. Held-out success swings between checkpoints while the noise falls, so the last iterate
+  alone is a draw from that swing;
+- **training ends on a plateau**: at the planned end, if the last ``patience`` validations have not
+  beaten the best before them by ``min_gain``, training stops; otherwise it goes on at the final
+  action noise, validating, until they have or ``max_iterations`` is reached. A model that learns
+  more slowly gets more iterations instead of being stopped where the schedule ends; the report
+  states per cell whether a plateau ended it;
+- **one reward size for every reward set**: the reward PPO sees is scaled so that its largest
+  value per step is that of the main job's (3.0): the survey reward peaks at 27 per step, the
+  tank sets at 2.4-3.0, and the critic's targets (returns of up to 1/(1 - gamma) = 100 steps of
+  reward) then have one size for every reward set.
 
 The tank sets keep the paper's four terms and get the main job's two position Gaussians on top
 (1.0 exp(-||p / 3 m||^2), 0.5 exp(-||p / 0.2 m||^2)); the survey reward is the paper's as it is
@@ -33,7 +34,7 @@ from ..errors import InputError
 
 __all__ = ["Plateau", "Recipe", "CPU_RECIPE", "GPU_RECIPE", "SHAPING", "REFERENCE_MAX_REWARD", "max_reward",
            "reward_overrides", "train_config", "success_tolerances", "training_model", "resolve_study_model",
-           "STUDY_MODELS", "DR_NOMINAL", "DR_PAYLOAD", "PAYLOAD_MASS"]
+           "STUDY_MODELS", "DR_NOMINAL", "DR_PAYLOAD", "PAYLOAD_MASS", "check_recipe"]
 
 #: the main job's two extra position Gaussians, on top of the paper's tank sets
 SHAPING = "lambda_pw=1.0,pw_scale=3.0,lambda_pf=0.5,pf_scale=0.2"
@@ -54,9 +55,9 @@ STUDY_MODELS = {"box": "assets/models/box.toml", "linear": "assets/models/linear
 class Plateau:
     """When a cell's training ends (see the module docstring)."""
 
-    validate_every: int = 50  # [iterations] between validations from the hold on (also the checkpoint interval)
+    validate_every: int = 50  # [iterations] between validations (also the checkpoint interval)
     episodes: int = 200  # held-out validation episodes on the training model
-    patience: int = 3  # validations without improvement that end training
+    patience: int = 3  # validations without improvement that make a plateau
     min_gain: float = 0.01  # [-] success improvement that counts
 
 
@@ -65,26 +66,32 @@ class Recipe:
     """The training settings of every cell (see the module docstring)."""
 
     envs: int  # parallel worlds
-    iterations: int  # budget: the most PPO iterations a cell trains
-    anneal_start: float = 0.30  # [-] fraction of the budget where the action-noise cap starts falling
-    anneal_end: float = 0.55  # [-] ... and where it reaches final_std and holds (validations start here)
+    iterations: int  # planned PPO iterations: the action-noise schedule spans them
+    max_iterations: int  # training goes on past the plan, at the final noise, until a plateau or this
+    anneal_start: float = 0.5  # [-] fraction of the plan where the action-noise cap starts falling
+    anneal_end: float = 1.0  # [-] ... and where it reaches final_std
     final_std: float = 0.05
-    desired_kl: float = 0.02
+    desired_kl: float = 0.01  # KL target of the adaptive learning rate
+    validate_from: float = 0.75  # [-] fraction of the plan from which the policy is validated
     eval_episodes: int = 200  # the report's held-out evaluation (own model and plant)
     plateau: Plateau = field(default_factory=Plateau)
 
-    def hold_iteration(self) -> int:
-        """The first validated iteration: where the cap reaches its floor, on the checkpoint grid."""
-        every = self.plateau.validate_every
-        first = int(round(self.anneal_end * self.iterations))
-        return min(self.iterations - 1, -(-first // every) * every)
+    def validates(self, it: int) -> bool:
+        """Whether iteration ``it`` is validated: every ``validate_every``-th from ``validate_from`` of the
+        plan on, on a grid through the plan's last iteration, and the last iteration allowed."""
+        every, last_plan = self.plateau.validate_every, self.iterations - 1
+        first = int(round(self.validate_from * self.iterations))
+        return it in (last_plan, self.max_iterations - 1) or (first <= it < self.max_iterations
+                                                             and (last_plan - it) % every == 0)
 
 
-# CPU: 1024 worlds; the main job's 1200 iterations take ~7.5 min on an idle 2-core machine, so a cell of
-# at most 1400 iterations (usually stopping at ~1000 on a plateau) stays near 10 min.
-CPU_RECIPE = Recipe(envs=1024, iterations=1400, eval_episodes=200)
-# GPU: the paper's 10,000 worlds; 90% held-out success came at iteration 550 on an H100 (docs/performance.md)
-GPU_RECIPE = Recipe(envs=10_000, iterations=1000, eval_episodes=500, plateau=Plateau(episodes=500))
+# CPU: 1024 worlds and the main job's 1200 iterations (~7.5 min on an idle 2-core machine); a cell that
+# has not plateaued by then trains on to at most 1800.
+CPU_RECIPE = Recipe(envs=1024, iterations=1200, max_iterations=1800, eval_episodes=200)
+# GPU: the paper's 10,000 worlds; the 700-iteration plan with a KL target of 0.02 reached 90% held-out
+# success at iteration 550 on an H100 (102 s; docs/performance.md)
+GPU_RECIPE = Recipe(envs=10_000, iterations=700, max_iterations=1000, desired_kl=0.02, eval_episodes=500,
+                    plateau=Plateau(validate_every=25, episodes=500))
 
 
 def max_reward(spec) -> float:
@@ -155,11 +162,14 @@ def training_model(path: str, device: str):
 
 
 def check_recipe(recipe: Recipe) -> None:
-    if recipe.envs < 1 or recipe.iterations < 2:
-        raise InputError(f"need envs >= 1 and iterations >= 2 (got {recipe.envs}, {recipe.iterations})")
+    if recipe.envs < 1 or recipe.iterations < 2 or recipe.max_iterations < recipe.iterations:
+        raise InputError(f"need envs >= 1, iterations >= 2 and max_iterations >= iterations (got {recipe.envs}, "
+                         f"{recipe.iterations}, {recipe.max_iterations})")
     p = recipe.plateau
     if p.validate_every < 1 or p.episodes < 1 or p.patience < 1:
         raise InputError(f"need validate_every, episodes, patience >= 1 (got {p.validate_every}, {p.episodes}, "
                          f"{p.patience})")
+    if not 0.0 <= recipe.validate_from <= 1.0:
+        raise InputError(f"need 0 <= validate_from <= 1 (got {recipe.validate_from})")
     if not 0.0 <= recipe.anneal_start <= recipe.anneal_end <= 1.0:
         raise InputError(f"need 0 <= anneal_start <= anneal_end <= 1 (got {recipe.anneal_start}, {recipe.anneal_end})")

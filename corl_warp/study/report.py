@@ -198,17 +198,20 @@ def write_report(out: str | Path, results: list[dict], meta: dict) -> dict:
         lines += ["", "Re-run the same command to retry them (finished cells are skipped).", ""]
 
     lines += ["## Training: each cell on its own model's plateau", "",
-              "| cell | iterations run / budget | best validation (iteration) | ended by | held-out success, own model "
-              "| time this run [s] |", "|---|---|---|---|---|---|"]
+              "| cell | iterations run (planned, most) | best validation (iteration) | ended by | held-out success, "
+              "own model | same, nominal buoyancy | time this run [s] |", "|---|---|---|---|---|---|---|"]
     for r in sorted(done, key=lambda r: r["name"]):
-        p = r["plateau"]
-        lines.append(f"| {r['name']} | {p['iterations_run']} / {p['budget']} | {_pct(p['best_success'])} "
-                     f"({p['best_iteration']}) | {p['stopped_by']}{'' if p['plateau'] else ' (no plateau yet)'} | "
-                     f"{_pct(r['eval_own']['success_rate'])} ({r['eval_own']['successes']}/{r['eval_own']['episodes']}) | "
-                     f"{r.get('seconds_this_run', 'n/a')} |")
-    lines += ["", "Validation: held-out episodes of the training model every few iterations once the action noise is "
-              "at its floor (a random stream the evaluations below never use); the cell's policy is the best "
-              "validated one. 'plateau': the last validations did not beat the best before them.", ""]
+        p, own, nom = r["plateau"], r["eval_own"], r.get("eval_own_nominal")
+        lines.append(f"| {r['name']} | {p['iterations_run']} ({p['planned']}, {p['budget']}) | {_pct(p['best_success'])} "
+                     f"({p['best_iteration']}) | {p['stopped_by']}{'' if p['plateau'] else ' (no plateau)'} | "
+                     f"{_pct(own['success_rate'])} ({own['successes']}/{own['episodes']}) | "
+                     f"{_pct(nom['success_rate']) if nom else 'n/a'} | {r.get('seconds_this_run', 'n/a')} |")
+    lines += ["", "Validation: held-out episodes of the training model (buoyancy drawn in the training range, a random "
+              "stream the evaluations below never use) from the last quarter of the planned iterations on; the "
+              "cell's policy is the best validated one. Training ends at the plan if the last validations did not "
+              "beat the best before them (a plateau), else it goes on until they do or the most iterations are run. "
+              "Held-out success: 0.20 m and 25 deg (survey cells: 0.5 m) held over the last 1 s of a 10 s episode "
+              "from a spawn within 5 m.", ""]
 
     gains = []
     if any(k[0] == "tank" for k in arms):
