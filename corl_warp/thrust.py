@@ -2,7 +2,8 @@
 :func:`corl_warp.simulator.thrusters.thrust_curve`.
 
 A command a in [-1, 1] with dead band d gives, with s = ((|a| - d) / (1 - d))^e,
-thrust = max_fwd s for a > d, -k_rev max_rev s for a < -d, and 0 inside the dead band.
+thrust = max_fwd s for a > d, -k_rev max_rev s for a < -d, and 0 inside the dead band; times each
+thruster's gain (the ``thruster_gain`` effect) when given.
 """
 
 from __future__ import annotations
@@ -12,13 +13,15 @@ import numpy as np
 __all__ = ["thrust_curve", "thrust_to_command"]
 
 
-def thrust_curve(vehicle, cmd: np.ndarray, k_rev: float = 1.0) -> np.ndarray:
-    """Thrust [N] (..., T) for commands (..., T) (clipped to [-1, 1]) of ``vehicle``'s thrusters."""
+def thrust_curve(vehicle, cmd: np.ndarray, k_rev: float = 1.0, gain=None) -> np.ndarray:
+    """Thrust [N] (..., T) for commands (..., T) (clipped to [-1, 1]) of ``vehicle``'s thrusters;
+    ``gain`` (T,) per-thruster factors (None: 1)."""
     a = np.clip(np.asarray(cmd, dtype=np.float64), -1.0, 1.0)
     db = vehicle.thruster_dead_band
     s = (np.clip(np.abs(a) - db, 0.0, None) / (1.0 - db)) ** vehicle.thruster_exponent
     f = np.where(a > 0, vehicle.thruster_max_fwd * s, -k_rev * vehicle.thruster_max_rev * s)
-    return np.where(np.abs(a) <= db, 0.0, f)
+    f = np.where(np.abs(a) <= db, 0.0, f)
+    return f if gain is None else f * np.asarray(gain, dtype=np.float64)
 
 
 def thrust_to_command(vehicle, thrust: np.ndarray) -> np.ndarray:

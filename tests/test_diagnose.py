@@ -130,6 +130,26 @@ def test_hidden_effect_ranked_first_and_added(effect):
     assert ok, detail
 
 
+@pytest.mark.parametrize("vehicle,thruster", [("reference", 3), ("bluerov2_heavy", 5)])
+def test_failed_thruster_is_named(vehicle, thruster):
+    """One failed thruster (gain 0) on the reference AUV (6 thrusters) and the BlueROV2 Heavy (8): the
+    diagnosis names thruster_gain, and that thruster, and adding it brings the gain back near 0."""
+    nominal, truth, trials = hidden_effect_case("thruster_gain", SEED, n_trials=3, vehicle=vehicle, thruster=thruster)
+    T = nominal.vehicle.num_thrusters
+    d = diagnose_logs(nominal, trials=trials, seed=SEED, replicates=2, velocity_errors=False)
+    top = d.ranking[0]
+    assert top["effect"] == "thruster_gain" and top["significant"] and top["status"] == "missing", d.summary()
+    assert [r["effect"] for r in d.ranking if r["significant"] and r["status"] == "missing"] == ["thruster_gain"]
+    gains = np.asarray(top["params"]["gain"])
+    assert gains.shape == (T,) and abs(gains[thruster]) < 0.05
+    assert np.allclose(np.delete(gains, thruster), 1.0, atol=0.05), gains
+    assert f"thruster {thruster}: gain" in d.message and f"thruster {thruster}: gain" in " ".join(top["notes"])
+    assert sum(n.count("thruster ") for n in top["notes"] if n.startswith("thruster ")) == 1  # only that one
+    added = add_effect(nominal, trials, "best", d)
+    g = added.model.effect("thruster_gain").values["gain"][0]
+    assert abs(g[thruster]) < 0.03 and added.improvement("residual_error_norm") < HALF, added.summary()
+
+
 def test_correct_model_comes_back_clean():
     nominal, truth, trials = hidden_effect_case("none", SEED)
     d = diagnose_logs(nominal, trials=trials, seed=SEED)

@@ -139,6 +139,42 @@ def test_thruster_asymmetry(vehicle, rng):
     assert_wrench_close(got, want)
 
 
+@pytest.mark.parametrize("usd", ["reference", "bluerov2_heavy"])
+def test_thruster_gain(rng, usd):
+    """Each thruster's thrust times its own gain (a fouled, a failed and a reversed one), with the reverse
+    factor and over random attitudes, on both vehicles (6 and 8 thrusters)."""
+    from corl_warp.assets import BLUEROV2_HEAVY, REFERENCE_VEHICLE
+    from corl_warp.vehicle import load_vehicle
+
+    veh = load_vehicle(REFERENCE_VEHICLE if usd == "reference" else BLUEROV2_HEAVY)
+    T = veh.num_thrusters
+    gain = np.ones(T)
+    gain[1], gain[T - 2], gain[T - 1] = 0.5, 0.0, -1.0
+    states = random_states(rng)
+    cmd = rng.uniform(-1, 1, size=(N, T))
+    model = model_from_effects([("thruster_gain", {"gain": gain.tolist()}), ("thruster_asymmetry", {"k_rev": 0.7})],
+                               vehicle=veh)
+    got = world_wrench(model, states, commands=cmd)
+    want = []
+    for s, c in zip(states.astype(np.float64), cmd):
+        thrust = gain * ref.thrust_curve(c, veh.thruster_dead_band, veh.thruster_max_fwd, 0.7 * veh.thruster_max_rev,
+                                         veh.thruster_exponent)
+        # the moment about the COM: r_j x f_j summed by hand, not through the allocation matrix
+        f = (veh.thruster_dir * thrust[:, None]).sum(0)
+        m = np.cross(veh.thruster_pos - veh.com, veh.thruster_dir * thrust[:, None]).sum(0)
+        want.append(ref.world_wrench(ref.quat_to_matrix(s[3:7]), np.concatenate([f, m])))
+    assert_wrench_close(got, np.array(want))
+
+
+def test_thruster_gain_needs_one_gain_per_thruster(vehicle):
+    from corl_warp.errors import InputError
+
+    with pytest.raises(InputError, match="gain.*6 values.*one per thruster"):
+        model_from_effects([("thruster_gain", {"gain": [1.0] * 8})])
+    with pytest.raises(InputError, match="gain.*must lie in"):
+        model_from_effects([("thruster_gain", {"gain": [1.0, 1, 1, 1, 1, 3.0]})])
+
+
 def test_thrust_curve_matches_spec(vehicle):
     # docs/spec/vehicle.md: dead band 0.08; +51.5 N s^2 forward, -40.2 N s^2 reverse
     states = identity_states(4)

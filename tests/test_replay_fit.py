@@ -364,3 +364,25 @@ def test_quadratic_drag_vehicle_linear_fit_crossover(tmp_path, capsys):
             f_err = np.abs(drag_curve(fitted, i, sign * v) - drag_curve(truth, i, sign * v))
             assert f_err[~beyond].max() < LOW_SPEED_ABS * C[i] * v_max ** 2  # accurate at low speed
     print(f"crossover speeds [m/s, rad/s] at {CROSS_TOL:.0%} drag error:", ", ".join(report))
+
+
+@pytest.mark.parametrize("usd", ["reference", "bluerov2_heavy"])
+def test_thruster_gains_recovered_by_the_weak_form(usd):
+    """One gain per thruster (a fouled, a failed and a reversed one) from a simulated log, on 6 and 8
+    thrusters: each recovered within 0.05 (or inside its 95 % interval)."""
+    from corl_warp.assets import BLUEROV2_HEAVY, BLUEROV2_HEAVY_MODEL, REFERENCE_VEHICLE
+
+    if usd == "reference":
+        base = model_from_effects(["buoyancy", *LINEAR], vehicle=REFERENCE_VEHICLE)
+    else:
+        base = load_model(BLUEROV2_HEAVY_MODEL)
+    T = base.vehicle.num_thrusters
+    gain = np.ones(T)
+    gain[0], gain[2], gain[T - 1] = 0.6, 0.0, -1.0
+    truth = base.with_effect("thruster_gain", gain=gain.tolist())
+    df = excitation_trials(truth, 2, 30.0, kind="mixed", seed=5, substeps=SUBSTEPS)["excitation"]
+    fit = fit_model(base, [df], ["thruster_gain"])
+    assert [p.name for p in fit.params] == [f"thruster_gain.gain[{j}]" for j in range(T)]
+    for p in fit.params:
+        assert p.identifiable and within(p.value, p.se, gain[p.index[0]], scale=1.0), (p.name, p.value, p.se)
+    print(f"{usd} gains:", [round(p.value, 4) for p in fit.params])

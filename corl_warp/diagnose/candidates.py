@@ -10,7 +10,8 @@ Linear in their parameters (exact columns, ``offset = 0``; :data:`~corl_warp.sys
 columns from :meth:`~corl_warp.sysid.weakform.WeakForm.linear_columns`): ``linear_drag`` d,
 ``quadratic_drag`` c, ``coupled_drag`` C, ``added_mass`` m_a (through -int phi' nu and the
 C_A term), ``net_buoyancy`` delta_B, ``cob_offset`` delta_r (moment delta_r x R^T (0, 0, rho g V)),
-``thruster_asymmetry`` k_rev (the reverse thrust, zero-order hold, through the model's lag).
+``thruster_asymmetry`` k_rev (the reverse thrust, zero-order hold, through the model's lag),
+``thruster_gain`` gain (one column per thruster: its nominal thrust, the same way).
 
 Nonlinear (``current`` v_c, ``thruster_lag`` tau_lag): the exact contribution ``f(theta)`` is
 evaluated (the current through the Simulator on the relative velocity, drag and C_A; the lag in
@@ -28,7 +29,7 @@ from typing import Callable
 import numpy as np
 
 from ..sysid.fit import FORCING_MIN
-from ..sysid.regressors import FIT_SPECS, param_array, param_labels, value_key
+from ..sysid.regressors import FIT_SPECS, param_array, param_labels, thruster_gains, value_key
 from ..sysid.replay import AXES, coriolis_terms, mass_matrix
 from ..sysid.weakform import WeakForm
 
@@ -36,7 +37,7 @@ __all__ = ["VOCABULARY", "NUISANCE", "Group", "build_groups", "forcing_ratio", "
 
 #: the candidate effects the diagnosis tries (docs/spec/effects.md), in report order
 VOCABULARY = ("quadratic_drag", "linear_drag", "added_mass", "current", "net_buoyancy", "cob_offset",
-              "thruster_lag", "thruster_asymmetry", "coupled_drag")
+              "thruster_lag", "thruster_asymmetry", "thruster_gain", "coupled_drag")
 #: present effects whose parameters are refitted every time, as unpenalised nuisance columns
 #: (docs/diagnosis.md, "How it decides"); their own verdict is their unique share at the end
 NUISANCE = ("linear_drag", "quadratic_drag", "added_mass")
@@ -126,7 +127,8 @@ def build_groups(wf: WeakForm, model, states: np.ndarray | None = None, effects=
         base = np.concatenate([param_array(model, eff, p).reshape(-1) for p in pars])
         if spec.linear:
             X = np.concatenate([wf.linear_columns(model, eff, p, motion) for p in pars], axis=2)
-            g = out[eff] = Group(eff, status, par, [lab for p in pars for lab in param_labels(eff, p)], base, X)
+            labels = [lab for p in pars for lab in param_labels(eff, p, vehicle=vehicle)]
+            g = out[eff] = Group(eff, status, par, labels, base, X)
         if eff == "added_mass":
             ratio = forcing_ratio(wf, model, states, device)
             weak = [m for m in range(6) if ratio[m] < FORCING_MIN]
@@ -148,11 +150,18 @@ def build_groups(wf: WeakForm, model, states: np.ndarray | None = None, effects=
         elif eff == "thruster_asymmetry":
             if not np.any(wf.cmd < -vehicle.thruster_dead_band.min()):
                 g.notes.append("no reverse commands: the reverse-thrust factor is not observable")
+        elif eff == "thruster_gain":
+            idle = [j for j in range(vehicle.num_thrusters) if not np.any(np.abs(wf.cmd[:, j]) >
+                                                                           vehicle.thruster_dead_band[j])]
+            if idle:
+                g.notes.append("thruster(s) " + ", ".join(map(str, idle)) + " never commanded outside the dead band: "
+                               "their gain is not observable")
         elif eff == "thruster_lag":
-            nodes0 = wf.integrate_thrust(vehicle, wf.thrust_nodes(vehicle, tau_lag, k_rev))
+            gain = thruster_gains(model)
+            nodes0 = wf.integrate_thrust(vehicle, wf.thrust_nodes(vehicle, tau_lag, k_rev, gain))
 
             def f_lag(theta, _n0=nodes0):
-                return wf.integrate_thrust(vehicle, wf.thrust_nodes(vehicle, float(theta[0]), k_rev)) - _n0
+                return wf.integrate_thrust(vehicle, wf.thrust_nodes(vehicle, float(theta[0]), k_rev, gain)) - _n0
 
             g = Group(eff, status, par, param_labels(eff, par), base, np.zeros((wf.num_windows, 6, 1)),
                       nonlinear=True, f=f_lag, lo=np.zeros(1), hi=np.full(1, LAG_MAX))

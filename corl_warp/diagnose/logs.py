@@ -37,11 +37,12 @@ from ._threads import single_threaded
 from .weak import attitude_noise, perturb_states
 from .where import MANOEUVRES, dependence, manoeuvres, per_group_rms
 
-__all__ = ["MIN_WINDOWS", "Diagnosis", "LogDiagnosis", "diagnose_logs", "noise_weights", "ranking_rows",
+__all__ = ["MIN_WINDOWS", "GAIN_OFF", "gains_off", "Diagnosis", "LogDiagnosis", "diagnose_logs", "noise_weights", "ranking_rows",
            "summary_head"]
 
 MIN_WINDOWS = 20  # fewer weak-form windows than this (about 10 s of data): too short to tell
 INCONCLUSIVE = 0.5  # a null threshold above this: the data cannot tell for that candidate
+GAIN_OFF = 0.05  # a thruster gain this far from 1 (and beyond 3 standard errors) is named as off
 CLEAN_MARGIN = 1.15  # residual/noise ratio within this factor of the null's largest: "within the noise"
 NOISE_SEED = 20240611
 _UNITS = ("N",) * 3 + ("N m",) * 3
@@ -246,6 +247,17 @@ def _fit_group(scorer: Scorer, context: list[Group], g: Group):
     return coef[k:k + g.size], cov[k:k + g.size, k:k + g.size]
 
 
+def gains_off(estimates: list[dict]) -> list[dict]:
+    """The thrusters whose estimated ``thruster_gain`` departs from 1 by more than :data:`GAIN_OFF` and
+    3 standard errors: ``[{thruster (index, as in the log's cmdK), gain, se}]``, worst first."""
+    out = []
+    for j, e in enumerate(estimates):
+        se = e["se"] if np.isfinite(e["se"]) else 0.0
+        if abs(e["value"] - 1.0) > max(GAIN_OFF, 3.0 * se):
+            out.append({"thruster": j, "gain": e["value"], "se": e["se"]})
+    return sorted(out, key=lambda o: -abs(o["gain"] - 1.0))
+
+
 def ranking_rows(scorer, nuisance, groups, sel: Selection, null: NullCalibration, allowed, cond) -> list[dict]:
     """The ranking (report.json's rows): every candidate group with its held-out explained fraction given
     the selection, estimates and notes, then the nuisance effects with their unique shares; selected
@@ -263,6 +275,10 @@ def ranking_rows(scorer, nuisance, groups, sel: Selection, null: NullCalibration
                          f"with the model's own parameters)")
         if thr > INCONCLUSIVE:
             notes.append(f"inconclusive: noise alone explains up to {thr / 1.5:.0%} with this candidate")
+        if name == "thruster_gain":
+            off = gains_off(est)
+            if off:
+                notes.append("; ".join(f"thruster {o['thruster']}: gain {o['gain']:.2f}" for o in off))
         rows.append({"effect": name, "status": g.status,
                      "explained_fraction": float(np.clip(sel.conditional.get(name, 0.0), 0.0, 1.0)),
                      "explained_fraction_alone": float(np.clip(sel.alone.get(name, 0.0), 0.0, 1.0)),
@@ -365,7 +381,7 @@ def _verdict(diag: LogDiagnosis) -> tuple[str, str]:
     missing = [r for r in diag.ranking if r["significant"] and r["status"] == "missing"]
     wrong = [r for r in diag.ranking if r["significant"] and r["status"] == "present"]
     if missing:
-        names = ", ".join(r["effect"] for r in missing)
+        names = ", ".join(r["effect"] + (f" ({_gain_note(r)})" if _gain_note(r) else "") for r in missing)
         fr = ", ".join(format(r["explained_fraction"], ".2f") for r in missing)
         return "missing", (f"missing: {names} (held-out explained fraction {fr}); "
                            f"add the first with --add {missing[0]['effect']}")
@@ -384,6 +400,13 @@ def _verdict(diag: LogDiagnosis) -> tuple[str, str]:
     return "unexplained", (f"the residual is {ratio:.1f}x the noise (null up to {null_max:.2f}) but no candidate "
                            f"effect explains it significantly: an effect outside the vocabulary, or a log problem "
                            f"(clock offset, sensor misalignment)")
+
+
+def _gain_note(row: dict) -> str:
+    """The thrusters a ``thruster_gain`` row names as off ("thruster 3: gain 0.52; ..."), else ""."""
+    if row["effect"] != "thruster_gain":
+        return ""
+    return next((n for n in row["notes"] if n.startswith("thruster ")), "")
 
 
 def summary_head(diag, data: str, short: bool, where: str, axis_line) -> list[str]:

@@ -72,7 +72,7 @@ def apply_nuisance(model, nuisance: Sequence[Group], coef: np.ndarray):
             continue
         name = g.param_key
         p = e.param(name)
-        vals = np.clip(vals, p.lo, p.hi).reshape(p.shape)
+        vals = np.clip(vals, p.lo, p.hi).reshape(p.shape_for(out.vehicle))
         if g.param == "d":
             e.set("d_pos", vals)
             e.set("d_neg", vals)

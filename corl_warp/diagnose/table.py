@@ -49,6 +49,7 @@ NOT_APPLICABLE = {
     "cob_offset": "hydrostatic: not part of a hydrodynamic wrench table",
     "thruster_lag": "thrusters are not part of a wrench table",
     "thruster_asymmetry": "thrusters are not part of a wrench table",
+    "thruster_gain": "thrusters are not part of a wrench table",
 }
 MIN_ROWS = 30  # fewer rows: too few to tell
 CLEAN_RELATIVE = 0.02  # residual RMS below this fraction of the table's RMS on every axis: the model is right

@@ -47,10 +47,16 @@ class Param:
     kind: str = "float"  # "float", "path" or "choice"
     choices: tuple[str, ...] = ()
     integer: bool = False  # a count (e.g. grid points): whole numbers only
+    #: one value per thruster of the vehicle: the shape is (vehicle.num_thrusters,), ``shape`` is ignored
+    per_thruster: bool = False
 
     @property
     def size(self) -> int:
         return int(np.prod(self.shape)) if self.shape else 1
+
+    def shape_for(self, vehicle) -> tuple[int, ...]:
+        """The parameter's shape on ``vehicle`` (its thruster count for a per-thruster parameter)."""
+        return (int(vehicle.num_thrusters),) if self.per_thruster else self.shape
 
 
 #: the water's density and viscosity, parameters of the effects that model the flow around the hull
@@ -121,7 +127,7 @@ class Effect:
         if self.fit is None:
             return {}
         keys = dict.fromkeys(self.fit.value_key(p) for p in self.fit.params)
-        return {k: np.full(self.param(k).shape, self.fit.default) for k in keys}
+        return {k: np.full(self.param(k).shape_for(vehicle), self.fit.default) for k in keys}
 
     def _resolve_alternatives(self, given: dict) -> dict:
         return given
@@ -141,12 +147,16 @@ class Effect:
         except (TypeError, ValueError):
             raise InputError(f"{self.where}: parameter '{p.name}' must be numeric [{p.unit}], got {value!r}") from None
         # accept exactly the per-world shape, or (W, *shape) for per-world values
-        if arr.shape == p.shape:
-            arr = arr.reshape((1,) + p.shape)
-        elif arr.ndim == len(p.shape) + 1 and arr.shape[1:] == p.shape and arr.shape[0] >= 1:
+        shape = p.shape_for(self.vehicle)
+        size = int(np.prod(shape)) if shape else 1
+        if arr.shape == shape:
+            arr = arr.reshape((1,) + shape)
+        elif arr.ndim == len(shape) + 1 and arr.shape[1:] == shape and arr.shape[0] >= 1:
             pass
         else:
-            want = f"{p.size} value{'s' if p.size != 1 else ''}" if len(p.shape) <= 1 else f"shape {p.shape}"
+            want = f"{size} value{'s' if size != 1 else ''}" if len(shape) <= 1 else f"shape {shape}"
+            if p.per_thruster:
+                want += f" (one per thruster of {getattr(self.vehicle.path, 'name', 'the vehicle')})"
             got = arr.size if arr.ndim <= 1 else f"shape {arr.shape}"
             raise InputError(f"{self.where}: parameter '{p.name}' needs {want} [{p.unit}], got {got}")
         if not np.all(np.isfinite(arr)):

@@ -34,13 +34,17 @@ class Motion:
     (COM linear velocity and angular velocity, body frame); ``nu_r`` (n, 6) the velocity relative
     to the water (v - R^T v_c, w); ``R`` (n, 3, 3) world-from-body rotations; ``cmd`` (n, T)
     thruster commands in [-1, 1], each held to the next row, or None; ``vehicle`` the
-    :class:`~corl_warp.vehicle.Vehicle` (water, volume, thrusters)."""
+    :class:`~corl_warp.vehicle.Vehicle` (water, volume, thrusters); ``k_rev`` and ``gain`` (T,) the
+    model's reverse-thrust factor and thruster gains (None: 1), which the thrust regressors of the
+    other thruster effect scale by."""
 
     vehicle: object
     nu: np.ndarray
     nu_r: np.ndarray
     R: np.ndarray
     cmd: np.ndarray | None = None
+    k_rev: float = 1.0
+    gain: np.ndarray | None = None
 
 
 def relative_velocity(nu: np.ndarray, R: np.ndarray, v_c) -> np.ndarray:

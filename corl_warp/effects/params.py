@@ -6,7 +6,7 @@ objects of device arrays, passed to the launchers as arguments:
 - :class:`HydroParams`: the water current and the added mass, read by every effect that works
   on the velocity relative to the water and by the added-mass fold of the dynamics;
 - :class:`ThrusterParams`: the thrusters' geometry and curve (from the vehicle) and the
-  per-world reverse factor and lag time constant, read by the thruster kernel.
+  per-world reverse factor, lag time constant and per-thruster gains, read by the thruster kernel.
 
 Both hold one row per world; a setter given one row broadcasts it to every world. Setters write
 into the arrays in place, so a captured CUDA graph keeps reading the current values.
@@ -68,6 +68,7 @@ class ThrusterParams:
             forward and reverse thrust [N], exponent), see docs/spec/vehicle.md.
         k_rev: (N,) reverse-thrust factor [-] (the ``thruster_asymmetry`` effect), 1 by default.
         tau_lag: (N,) first-order thrust time constant [s] (the ``thruster_lag`` effect), 0 = none.
+        gain: (N, T) thrust gain of each thruster [-] (the ``thruster_gain`` effect), 1 by default.
     """
 
     def __init__(self, vehicle, num_worlds: int, device):
@@ -83,6 +84,9 @@ class ThrusterParams:
         self.max_rev, self.exponent = arr(v.thruster_max_rev), arr(v.thruster_exponent)
         self.k_rev = wp.ones(self.num_worlds, dtype=float, device=dev)
         self.tau_lag = wp.zeros(self.num_worlds, dtype=float, device=dev)
+        self.num_thrusters = int(v.num_thrusters)
+        self.gain = wp.array(np.ones((self.num_worlds, self.num_thrusters), dtype=np.float32), dtype=float,
+                             device=dev)
 
     def set_k_rev(self, k_rev) -> None:
         """Reverse-thrust factor [-]: one value for all worlds or (N,)."""
@@ -91,3 +95,7 @@ class ThrusterParams:
     def set_tau_lag(self, tau_lag) -> None:
         """Thrust time constant [s]: one value for all worlds or (N,); 0 applies the command at once."""
         self.tau_lag.assign(_rows(tau_lag, self.num_worlds, 1, "tau_lag").reshape(-1))
+
+    def set_gain(self, gain) -> None:
+        """Thrust gain per thruster [-]: (T,) for all worlds or (N, T)."""
+        self.gain.assign(_rows(gain, self.num_worlds, self.num_thrusters, "gain"))

@@ -17,9 +17,10 @@ __all__ = ["ThrusterAsymmetry", "thruster_asymmetry_regressors"]
 
 def thruster_asymmetry_regressors(param: str, m: Motion) -> np.ndarray:
     """(n, 1, T) thrust [N] of each thruster per unit k_rev at the row's command: the nominal
-    reverse curve where the command is negative, else 0 (held over the row's interval). The thrust
-    is linear in k_rev because the lag is a linear filter of its target."""
-    return np.where(m.cmd < 0, thrust_curve(m.vehicle, m.cmd, 1.0), 0.0)[:, None, :]
+    reverse curve (times the thruster's gain, ``m.gain``) where the command is negative, else 0 (held
+    over the row's interval). The thrust is linear in k_rev because the lag is a linear filter of its
+    target."""
+    return np.where(m.cmd < 0, thrust_curve(m.vehicle, m.cmd, 1.0, m.gain), 0.0)[:, None, :]
 
 
 @register

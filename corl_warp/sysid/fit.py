@@ -188,9 +188,10 @@ def _prepare(model, free: list[tuple[str, str]]):
     for eff, par in free:
         e = model.effect(eff)
         p = type(e).param(par)
+        shape = p.shape_for(model.vehicle)
         values = param_array(model, eff, par)
-        for idx in np.ndindex(*p.shape) if p.shape else [()]:
-            entries.append((eff, par, idx, param_label(eff, par, idx, p.shape), p.unit, float(values[idx]), p.lo,
+        for idx in np.ndindex(*shape) if shape else [()]:
+            entries.append((eff, par, idx, param_label(eff, par, idx, shape), p.unit, float(values[idx]), p.lo,
                             p.hi))
     return model, entries
 
@@ -260,7 +261,7 @@ def weak_form_system(model, trials: Sequence[Trial], entries, window: float = WI
     zero = clone_model(model)
     for eff, par in dict.fromkeys((e[0], e[1]) for e in entries):
         e = zero.effect(eff)
-        e.set(par, np.zeros(type(e).param(par).shape))
+        e.set(par, np.zeros(type(e).param(par).shape_for(zero.vehicle)))
     y0 = wf.residual(zero, device=device)  # (Nw, 6)
     motion = wf.motion(zero)
     X = np.zeros((wf.num_windows, 6, len(entries)))
@@ -268,7 +269,7 @@ def weak_form_system(model, trials: Sequence[Trial], entries, window: float = WI
     for k, (eff, par, idx, *_r) in enumerate(entries):
         if (eff, par) not in columns:
             columns[(eff, par)] = wf.linear_columns(zero, eff, par, motion)
-        shape = type(zero.effect(eff)).param(par).shape
+        shape = type(zero.effect(eff)).param(par).shape_for(zero.vehicle)
         X[:, :, k] = columns[(eff, par)][:, :, np.ravel_multi_index(idx, shape) if shape else 0]
     inertia = wf.integrate_d(wf.states[:, 7:13] @ mass_matrix(model.vehicle, param_array(zero, "added_mass")).T)
     known = -(y0 + inertia)  # thrust + known wrench - Coriolis terms

@@ -40,6 +40,7 @@ __all__ = [
     "LINEAR_EFFECTS",
     "NONLINEAR_EFFECTS",
     "motion_at",
+    "thruster_gains",
     "value_key",
     "param_array",
     "param_label",
@@ -58,10 +59,19 @@ NONLINEAR_EFFECTS = tuple(name for name, s in FIT_SPECS.items() if not s.linear)
 
 def motion_at(model, states: np.ndarray, cmd: np.ndarray | None = None, R: np.ndarray | None = None) -> Motion:
     """The :class:`~corl_warp.effects.fitting.Motion` of states (n, 13) (x y z, qx qy qz qw,
-    u v w p q r) under ``model``'s current; ``R`` the states' rotations when already computed."""
+    u v w p q r) under ``model``'s current, reverse-thrust factor and thruster gains; ``R`` the
+    states' rotations when already computed."""
     R = quat_to_matrix(states[:, 3:7]) if R is None else R
     nu = states[:, 7:13]
-    return Motion(model.vehicle, nu, relative_velocity(nu, R, param_array(model, "current", "v_c")), R, cmd)
+    return Motion(model.vehicle, nu, relative_velocity(nu, R, param_array(model, "current", "v_c")), R, cmd,
+                  float(param_array(model, "thruster_asymmetry", "k_rev")), thruster_gains(model))
+
+
+def thruster_gains(model) -> np.ndarray | None:
+    """(T,) the model's ``thruster_gain`` gains, or None when it has none (every gain 1)."""
+    if not model.has("thruster_gain"):
+        return None
+    return param_array(model, "thruster_gain", "gain")
 
 
 # --------------------------------------------------------------------------- parameters
@@ -86,14 +96,17 @@ def param_array(model, effect: str, param: str | None = None, default=None) -> n
         return np.asarray(e.values[key], dtype=np.float64)[0]
     if default is not None:
         return np.asarray(default, dtype=np.float64)
-    return np.full(EFFECTS[effect].param(key).shape, FIT_SPECS[effect].default, dtype=np.float64)
+    return np.full(EFFECTS[effect].param(key).shape_for(model.vehicle), FIT_SPECS[effect].default, dtype=np.float64)
 
 
 def param_label(effect: str, param: str, idx: tuple, shape: tuple) -> str:
     """Name of one scalar coefficient: ``net_buoyancy.delta_B``, ``linear_drag.d[u]`` (6 axes),
-    ``cob_offset.delta_r[x]`` (3 components), ``coupled_drag.C[2,5]``."""
+    ``cob_offset.delta_r[x]`` (3 components), ``coupled_drag.C[2,5]``, ``thruster_gain.gain[3]``
+    (a per-thruster parameter: the thruster's index)."""
     if not shape:
         return f"{effect}.{param}"
+    if EFFECTS[effect].param(param).per_thruster:
+        return f"{effect}.{param}[{idx[0]}]"
     if shape == (6,):
         return f"{effect}.{param}[{AXES[idx[0]]}]"
     if shape == (3,):
@@ -101,11 +114,12 @@ def param_label(effect: str, param: str, idx: tuple, shape: tuple) -> str:
     return f"{effect}.{param}[{','.join(map(str, idx))}]"
 
 
-def param_labels(effect: str, param: str, shape: tuple | None = None) -> list[str]:
+def param_labels(effect: str, param: str, shape: tuple | None = None, vehicle=None) -> list[str]:
     """:func:`param_label` of every scalar of ``effect.param`` (of ``shape``; None: the parameter's
-    declared shape), in ``numpy.ndindex`` order."""
+    shape on ``vehicle``, or its declared shape), in ``numpy.ndindex`` order."""
     if shape is None:
-        shape = EFFECTS[effect].param(param).shape
+        p = EFFECTS[effect].param(param)
+        shape = p.shape_for(vehicle) if vehicle is not None else p.shape
     return [param_label(effect, param, idx, shape) for idx in (np.ndindex(*shape) if shape else [()])]
 
 

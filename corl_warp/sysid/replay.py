@@ -212,13 +212,14 @@ def default_grid(trials: Sequence[Trial], dt: float | None = None, substeps: int
 
 # --------------------------------------------------------------------------- numpy physics
 
-def lag_thrust_states(t: np.ndarray, cmd: np.ndarray, vehicle, tau_lag: float, k_rev: float = 1.0) -> np.ndarray:
+def lag_thrust_states(t: np.ndarray, cmd: np.ndarray, vehicle, tau_lag: float, k_rev: float = 1.0,
+                      gain=None) -> np.ndarray:
     """(n, T) thrust state [N] at each row time of a trial: T' = (T_cmd - T) / tau_lag with the
     row commands held (zero-order hold), integrated exactly from T = 0 at the first row
     (:func:`corl_warp.sysid.lag.lag_states` of the thrust curve)."""
     from .lag import lag_states
 
-    return lag_states(t, thrust_curve(vehicle, cmd, k_rev), tau_lag)
+    return lag_states(t, thrust_curve(vehicle, cmd, k_rev, gain), tau_lag)
 
 
 def mass_matrix(vehicle, m_a=None) -> np.ndarray:
@@ -401,7 +402,7 @@ class WindowRunner:
 
     def _thrust0(self) -> np.ndarray | None:
         """(W, T) thrust state at every world's window start, or None without a lag."""
-        from .regressors import param_array
+        from .regressors import param_array, thruster_gains
 
         sets = getattr(self, "_sets", [{}] * self.n_sets)
         lags = [float(np.reshape(s.get(("thruster_lag", "tau_lag"),
@@ -409,19 +410,21 @@ class WindowRunner:
                 for s in sets]
         if max(lags) <= 0:
             return None
-        cache: dict[tuple[float, float], dict[int, np.ndarray]] = {}
+        cache: dict[tuple, dict[int, np.ndarray]] = {}
         out = np.zeros((self.num_worlds, self.model.vehicle.num_thrusters))
         for b, s in enumerate(sets):
             k_rev = float(np.reshape(s.get(("thruster_asymmetry", "k_rev"),
                                            param_array(self.model, "thruster_asymmetry", "k_rev")), -1)[0])
-            key = (lags[b], k_rev)
+            gain = s.get(("thruster_gain", "gain"), thruster_gains(self.model))
+            gain = None if gain is None else np.asarray(gain, dtype=np.float64).reshape(-1)
+            key = (lags[b], k_rev, None if gain is None else tuple(gain))
             if key not in cache:
                 cache[key] = {}
             per_trial = cache[key]
             for w, (i, s0, _) in enumerate(self.windows):
                 if i not in per_trial:
                     tr = self.trials[i]
-                    per_trial[i] = lag_thrust_states(tr.t, tr.cmd, self.model.vehicle, lags[b], k_rev)
+                    per_trial[i] = lag_thrust_states(tr.t, tr.cmd, self.model.vehicle, lags[b], k_rev, gain)
                 out[b * self.num_windows + w] = per_trial[i][s0]
         return out
 
@@ -511,7 +514,7 @@ def replay(model, logs: Iterable, horizon: float | None = None, *, dt: float | N
     trial and row of a window whose prediction went non-finite or out of range.
     """
     from ..model import HydroModel, load_model
-    from .regressors import param_array
+    from .regressors import param_array, thruster_gains
 
     if not isinstance(model, HydroModel):
         model = load_model(model)
@@ -546,7 +549,9 @@ def replay(model, logs: Iterable, horizon: float | None = None, *, dt: float | N
     k_rev = float(param_array(model, "thruster_asymmetry", "k_rev"))
     thrust = None
     if tau_lag > 0:
-        thrust = np.concatenate([lag_thrust_states(tr.t, tr.cmd, model.vehicle, tau_lag, k_rev) for tr in trials])
+        gain = thruster_gains(model)
+        thrust = np.concatenate([lag_thrust_states(tr.t, tr.cmd, model.vehicle, tau_lag, k_rev, gain)
+                                 for tr in trials])
     tau_model = model_wrench_at(runner.sim, states, cmd, thrust)
     nu = states[:, 7:13]
     R = quat_to_matrix(states[:, 3:7])

@@ -46,7 +46,7 @@ from ..rotations import quat_to_matrix
 from ..thrust import thrust_curve
 from .defaults import WINDOW
 from .lag import lag_states, lag_within
-from .regressors import FIT_SPECS, motion_at, param_array
+from .regressors import FIT_SPECS, motion_at, param_array, thruster_gains
 from .replay import Trial, coriolis_terms, mass_matrix, model_wrench_at
 
 __all__ = ["GL_POINTS", "GL_NODES", "GL_WEIGHTS", "WRENCH_BATCH", "window_function", "weak_windows", "node_weights",
@@ -218,10 +218,10 @@ class WeakForm:
             start[sl] = lag_states(tr.t, target[sl], tau_lag)
         return lag_within(target, start, self.node_dt, tau_lag)
 
-    def thrust_nodes(self, vehicle, tau_lag: float, k_rev: float) -> np.ndarray:
+    def thrust_nodes(self, vehicle, tau_lag: float, k_rev: float, gain=None) -> np.ndarray:
         """(n, GL_POINTS, T) thrust [N] at the quadrature nodes for the logged commands: the thrust
-        curve with reverse factor ``k_rev`` (:meth:`held_nodes`)."""
-        return self.held_nodes(thrust_curve(vehicle, self.cmd, k_rev), tau_lag)
+        curve with reverse factor ``k_rev`` and thruster gains ``gain`` (T,) (None: 1) (:meth:`held_nodes`)."""
+        return self.held_nodes(thrust_curve(vehicle, self.cmd, k_rev, gain), tau_lag)
 
     def integrate_thrust(self, vehicle, nodes: np.ndarray) -> np.ndarray:
         """(Nw, 6) int phi A T dt [N s, N m s]: the body wrench of node thrusts (n, GL_POINTS, T)
@@ -230,10 +230,11 @@ class WeakForm:
         return np.asarray(self.nodes @ wrench.reshape(GL_POINTS * self.n, 6))
 
     def model_thrust(self, model) -> np.ndarray:
-        """(Nw, 6) int phi A T dt of ``model``'s thrust (its thruster lag and reverse factor)."""
+        """(Nw, 6) int phi A T dt of ``model``'s thrust (its thruster lag, reverse factor and gains)."""
         tau_lag = float(param_array(model, "thruster_lag", "tau_lag"))
         k_rev = float(param_array(model, "thruster_asymmetry", "k_rev"))
-        return self.integrate_thrust(model.vehicle, self.thrust_nodes(model.vehicle, tau_lag, k_rev))
+        return self.integrate_thrust(model.vehicle, self.thrust_nodes(model.vehicle, tau_lag, k_rev,
+                                                                      thruster_gains(model)))
 
     # -- the model wrench at measured states ----------------------------------------------------
     def simulator(self, model, device=None):
