@@ -150,6 +150,38 @@ def test_failed_thruster_is_named(vehicle, thruster):
     assert abs(g[thruster]) < 0.03 and added.improvement("residual_error_norm") < HALF, added.summary()
 
 
+def _loop_adds_exactly(hidden, seed):
+    from corl_warp.diagnose import diagnose_loop
+
+    nominal, truth, trials = hidden_effect_case(hidden, seed, n_trials=3)
+    loop = diagnose_loop(nominal, trials, seed=seed, replicates=2, log=print)
+    first = loop.rounds[0].diagnosis
+    # the hidden ones first; one pass scores each against the model as it is, so a proxy of their interaction
+    # (e.g. a small net buoyancy for the current's vertical part seen through the missing drag) may follow
+    assert set(first.significant[:len(hidden)]) == set(hidden) and first.verdict == "missing", first.summary()
+    assert sorted(loop.added) == sorted(hidden), loop.added
+    assert loop.verdict == "clean" and "explains these data to within the noise" in loop.message, loop.message
+    return loop.model
+
+
+def test_compound_pair_found_and_added_until_nothing_is_missing():
+    """Two effects missing at once (a thruster lag and quadratic drag): the loop adds exactly those two, with
+    their parameters, and ends "within the noise"."""
+    m = _loop_adds_exactly(("thruster_lag", "quadratic_drag"), 3)
+    np.testing.assert_allclose(m.effect("thruster_lag").values["tau_lag"][0], 0.15, rtol=0.05)
+    np.testing.assert_allclose(m.effect("quadratic_drag").values["c"][0][:3], C[:3], rtol=0.1)
+
+
+@pytest.mark.slow
+def test_compound_triple_found_and_added_until_nothing_is_missing():
+    """Three at once, interacting (the current acts through the missing drag): a current, quadratic drag and
+    a thruster lag (about 2 minutes; the pair above covers the loop)."""
+    m = _loop_adds_exactly(("current", "quadratic_drag", "thruster_lag"), 2)
+    np.testing.assert_allclose(m.effect("current").values["v_c"][0], HIDDEN["current"]["v_c"], atol=0.01)
+    np.testing.assert_allclose(m.effect("thruster_lag").values["tau_lag"][0], 0.15, rtol=0.05)
+    np.testing.assert_allclose(m.effect("quadratic_drag").values["c"][0][:3], C[:3], rtol=0.1)
+
+
 def test_correct_model_comes_back_clean():
     nominal, truth, trials = hidden_effect_case("none", SEED)
     d = diagnose_logs(nominal, trials=trials, seed=SEED)

@@ -17,7 +17,8 @@ From Python::
 Method, thresholds and definitions: :mod:`.logs` (pipeline), :mod:`corl_warp.sysid.weakform` (integral
 residual), :mod:`.weak` (sensor noise),
 :mod:`.candidates` (the effects as column groups), :mod:`.select` (held-out scoring, selection),
-:mod:`.null` (significance), :mod:`.where` (manoeuvres), :mod:`.add`, :mod:`.table`, :mod:`.defaults`;
+:mod:`.null` (significance), :mod:`.where` (manoeuvres), :mod:`.add`, :mod:`.loop` (the loop to its end),
+:mod:`.table`, :mod:`.defaults`;
 docs/diagnosis.md walks the loop.
 """
 
@@ -27,6 +28,6 @@ from .._lazy import lazy_names
 _WHERE = {"VOCABULARY": "candidates", "TABLE_CANDIDATES": "table", "MANOEUVRES": "where", "LogDiagnosis": "logs",
           "TableDiagnosis": "table", "AddResult": "add", "diagnose_logs": "logs", "diagnose_table": "table",
           "add_effect": "add", "add_effect_table": "table", "write_model": "add", "write_log_report": "report",
-          "write_table_report": "report"}
+          "write_table_report": "report", "diagnose_loop": "loop", "LoopResult": "loop"}
 __all__ = list(_WHERE)
 __getattr__, __dir__ = lazy_names(__name__, _WHERE)

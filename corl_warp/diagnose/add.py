@@ -12,7 +12,11 @@ refitted with it (``refit=True``):
   those are then refitted by multiple shooting and the linear ones once more;
 - current or thruster_lag (with the model's other effect of these two) by multiple shooting,
   starting from the diagnosis' estimate, then the drag and added-mass parameters by weak-form
-  least squares with the new effect in place.
+  least squares with the new effect in place;
+- when the model then has a current or a thruster lag, all of these together by multiple shooting
+  from the estimates so far (at most :data:`JOINT_MAX` coefficients; coupled and polynomial drag
+  keep their weak-form values): fitting the two sets in turn stops short of the joint optimum
+  when they are correlated (a lag and the added mass both delay the response).
 
 Errors on the test blocks, per axis: velocity RMSE of multiple-shooting predictions over
 ``horizon`` (:func:`corl_warp.sysid.replay.replay`) and RMS of the window-mean weak-form
@@ -44,6 +48,8 @@ from .weak import attitude_noise
 __all__ = ["AddResult", "split_blocks", "fit_effect", "heldout_errors", "add_effect", "resolve_effect"]
 
 MIN_BLOCK = 3.0  # [s] shorter blocks are dropped
+JOINT_MAX = 40  # a final joint multiple-shooting fit of every free coefficient when there are at most this many
+JOINT_EXCLUDED = ("coupled_drag", "polynomial_drag")  # many coefficients: kept at their weak-form estimates
 
 
 def split_blocks(trials: Sequence[Trial], blocks: int = ADD_BLOCKS) -> tuple[list[Trial], list[list[tuple]]]:
@@ -127,6 +133,11 @@ def fit_effect(model, trials: Sequence[Trial], effect: str, *, refit: bool = Tru
         stages.append(fit_model(model, None, [spec, *others], **shooting))
         if nuis:
             stages.append(fit_model(stages[-1].model, None, nuis, **weak))
+    joint = [f for f in dict.fromkeys([spec, *nuis, *others]) if f not in JOINT_EXCLUDED]
+    if len(stages) > 1 and _scalars(stages[-1].model, joint) <= JOINT_MAX:
+        # nonlinear and linear parameters together: the stages above alternate between two correlated sets
+        # (a lag and the added mass both delay the response) and stop short of the joint optimum
+        stages.append(fit_model(stages[-1].model, None, joint, **shooting))
     last = stages[-1]
     if len(stages) == 1:
         return last
@@ -139,6 +150,17 @@ def fit_effect(model, trials: Sequence[Trial], effect: str, *, refit: bool = Tru
                    collinear=[c for st in stages for c in st.collinear],
                    settings=dict(last.settings, free=list(dict.fromkeys(f for st in stages
                                                                           for f in st.settings["free"]))))
+
+
+def _scalars(model, free: Sequence[str]) -> int:
+    """The number of scalar coefficients of the free parameters (``EFFECT`` or ``EFFECT.PARAM``) on ``model``."""
+    from ..sysid.regressors import param_array
+
+    n = 0
+    for f in free:
+        eff, _, par = f.partition(".")
+        n += int(np.size(param_array(model, eff, par or None)))
+    return n
 
 
 def _norm(errors: dict, scale: dict) -> float:

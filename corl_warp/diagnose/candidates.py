@@ -33,7 +33,8 @@ from ..sysid.regressors import FIT_SPECS, param_array, param_labels, thruster_ga
 from ..sysid.replay import AXES, coriolis_terms, mass_matrix
 from ..sysid.weakform import WeakForm
 
-__all__ = ["VOCABULARY", "NUISANCE", "Group", "build_groups", "forcing_ratio", "fit_nonlinear"]
+__all__ = ["VOCABULARY", "NUISANCE", "COMMON_MODE", "Group", "build_groups", "common_mode_gain", "forcing_ratio",
+           "fit_nonlinear"]
 
 #: the candidate effects the diagnosis tries (docs/spec/effects.md), in report order
 VOCABULARY = ("quadratic_drag", "linear_drag", "added_mass", "current", "net_buoyancy", "cob_offset",
@@ -44,6 +45,7 @@ NUISANCE = ("linear_drag", "quadratic_drag", "added_mass")
 LAG_GRID = (0.02, 0.05, 0.1, 0.2, 0.4)  # [s] starting values tried for thruster_lag
 LAG_MAX = 2.0  # [s]
 CURRENT_MAX = 3.0  # [m/s] per component
+COMMON_MODE = 1.0  # thruster gains whose spread is below this times their mean departure: a common scale
 TILT_MIN = 5.0  # roll/pitch RMS below this many attitude-noise levels: no tilt signal
 
 
@@ -64,6 +66,8 @@ class Group:
     hi: np.ndarray | None = None
     theta: np.ndarray | None = None  # the nonlinear estimate the linearisation is taken at
     notes: list[str] = field(default_factory=list)
+    #: coefficients (P,) -> None, or the reason why the estimate is a proxy the selection must not take
+    check: Callable | None = None
 
     @property
     def size(self) -> int:
@@ -151,6 +155,7 @@ def build_groups(wf: WeakForm, model, states: np.ndarray | None = None, effects=
             if not np.any(wf.cmd < -vehicle.thruster_dead_band.min()):
                 g.notes.append("no reverse commands: the reverse-thrust factor is not observable")
         elif eff == "thruster_gain":
+            g.check = common_mode_gain
             idle = [j for j in range(vehicle.num_thrusters) if not np.any(np.abs(wf.cmd[:, j]) >
                                                                            vehicle.thruster_dead_band[j])]
             if idle:
@@ -169,6 +174,19 @@ def build_groups(wf: WeakForm, model, states: np.ndarray | None = None, effects=
         elif eff == "current":
             out[eff] = _current_group(wf, model, states, R, status, base, device)
     return out
+
+
+def common_mode_gain(delta: np.ndarray) -> str | None:
+    """Why a ``thruster_gain`` estimate (departures ``delta`` (T,) from the base gains) is not taken:
+    when every thruster departs alike (the spread of the departures below :data:`COMMON_MODE` times their
+    mean), the gains scale all the thrust together, which a missing lag, drag or inertia scale also does
+    (a proxy: the diagnosis does not name thrusters it cannot tell apart). None: a thruster-specific pattern."""
+    delta = np.asarray(delta, dtype=np.float64).reshape(-1)
+    mean = float(np.mean(delta))
+    if abs(mean) > 1e-12 and float(np.std(delta)) < COMMON_MODE * abs(mean):
+        return (f"every thruster's gain departs alike (mean {1 + mean:.3g}, spread {np.std(delta):.2g}): a common "
+                f"thrust scale, which a thruster lag, the drag or the inertia also explain; not claimed")
+    return None
 
 
 def forcing_ratio(wf: WeakForm, model, states: np.ndarray, device=None) -> np.ndarray:

@@ -79,8 +79,10 @@ class Diagnosis:
 
     @property
     def best(self) -> str | None:
-        """The first significant effect of the ranking (the one ``--add best`` adds), or None."""
-        s = self.significant
+        """The one ``--add best`` adds: the first significant missing effect of the ranking, else the first
+        significant present one (its parameters look wrong), or None."""
+        missing = [r["effect"] for r in self.ranking if r["significant"] and r["status"] == "missing"]
+        s = missing or self.significant
         return s[0] if s else None
 
 

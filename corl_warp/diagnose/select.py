@@ -249,6 +249,18 @@ def _refit(group: Group, scorer: Scorer, context: Sequence[Group]) -> None:
         fit_nonlinear(group, target, others, scorer.w)
 
 
+def _plausible(g: Group, scorer: Scorer, context: Sequence[Group]) -> bool:
+    """The group's estimate given ``context`` passes its own check (:attr:`Group.check`); a failed check
+    is noted on the group once."""
+    if g.check is None:
+        return True
+    coef, _, _ = scorer.fit([*context, g])
+    reason = g.check(coef[-g.size:])
+    if reason and reason not in g.notes:
+        g.notes.append(reason)
+    return reason is None
+
+
 @dataclass
 class Selection:
     """The outcome of :func:`select_effects`: energies are held-out and weighted (unit noise)."""
@@ -305,7 +317,7 @@ def select_effects(scorer: Scorer, nuisance: Sequence[Group], candidates: dict[s
             scores[name] = (e_cur - energies[name]) / max(e_cur, 1e-300)
         if not chosen:
             alone = dict(scores)
-        eligible = [n for n in scores if allowed.get(n, True)]
+        eligible = [n for n in scores if allowed.get(n, True) and _plausible(candidates[n], scorer, ctx)]
         if not eligible:
             break
         top = max(scores[n] for n in eligible)
