@@ -175,6 +175,31 @@ def test_thruster_gain_needs_one_gain_per_thruster(vehicle):
         model_from_effects([("thruster_gain", {"gain": [1.0, 1, 1, 1, 1, 3.0]})])
 
 
+def test_polynomial_drag(rng):
+    """tau_i = -sum_k c[i, k] phi_k(nu_r) over u, u|u|, u^3, ..., r^3, on the velocity relative to a current."""
+    from corl_warp.effects.polynomial_drag import POLY_TERMS
+
+    assert len(POLY_TERMS) == 18 and POLY_TERMS[:3] == ("u", "u|u|", "u^3") and POLY_TERMS[-1] == "r^3"
+    c = np.zeros((6, 18))
+    c[0, 2], c[1, 4], c[5, 17], c[2, 9], c[3, 0] = 30.0, -12.0, 4.0, 2.5, 1.5  # u^3 on Fx, v|v| on Fy, ...
+    v_c = np.array([0.2, -0.1, 0.05])
+    states = random_states(rng)
+    got = world_wrench(model_from_effects([("polynomial_drag", {"c": c.tolist()}), ("current", {"v_c": v_c})]),
+                       states)
+
+    def body(R, nu):
+        x = np.concatenate([nu[:3] - R.T @ v_c, nu[3:]])
+        tau = np.zeros(6)
+        tau[0] = -30.0 * x[0] ** 3
+        tau[1] = 12.0 * x[1] * abs(x[1])
+        tau[5] = -4.0 * x[5] ** 3
+        tau[2] = -2.5 * x[3]
+        tau[3] = -1.5 * x[0]
+        return tau
+
+    assert_wrench_close(got, expected_world(states, body))
+
+
 def test_thrust_curve_matches_spec(vehicle):
     # docs/spec/vehicle.md: dead band 0.08; +51.5 N s^2 forward, -40.2 N s^2 reverse
     states = identity_states(4)

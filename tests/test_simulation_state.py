@@ -82,7 +82,7 @@ def test_effects_import_alone_without_the_simulator():
     """Layering vehicle -> effects -> simulator: the effects (and any effect module first) import
     without the simulator; the simulator and its step kernels import on their own."""
     out = _python("import sys; import corl_warp.effects as e; print(len(e.EFFECTS), 'corl_warp.simulator' in sys.modules)")
-    assert out.split() == ["14", "False"]
+    assert out.split() == ["15", "False"]
     out = _python("import sys; import corl_warp.effects.sdm; print('corl_warp.simulator' in sys.modules)")
     assert out.split() == ["False"]
     _python("import corl_warp.simulator.thrusters")

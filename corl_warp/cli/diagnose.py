@@ -32,8 +32,9 @@ def register(subparsers) -> None:
     p.add_argument("--model", required=True, metavar="M.toml", help="the model file to diagnose")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for report.json, report.html and figures")
     p.add_argument("--add", metavar="EFFECT", default=None,
-                   help="add this effect (a vocabulary name, or 'best': the top significant one), fit it and "
-                        "write DIR/model_plus_<effect>.toml")
+                   help="add this effect (a vocabulary name, or 'best': the top significant one, else the "
+                        "polynomial_drag terms proposed for an unexplained residual), fit it and write "
+                        "DIR/model_plus_<effect>.toml")
     p.add_argument("--no-refit", action="store_true",
                    help="with --add: fit only the new effect (default: also refit the model's own drag and "
                         "added-mass parameters)")
@@ -104,7 +105,7 @@ def _logs(args) -> int:
     print(diag.summary())
     added = None
     if args.add:
-        if args.add == "best" and diag.best is None:
+        if args.add == "best" and diag.best is None and not (diag.unexplained and diag.unexplained.get("terms")):
             print(f"--add best: nothing to add ({diag.message})")
         elif diag.verdict == "too_short":
             raise InputError(f"--add {args.add}: {diag.message}")

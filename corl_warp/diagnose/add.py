@@ -85,7 +85,14 @@ def _in_intervals(t: np.ndarray, intervals) -> np.ndarray:
 
 
 def resolve_effect(effect: str, diagnosis=None) -> str:
-    """``best`` -> the diagnosis' first significant effect; otherwise check the vocabulary name."""
+    """``best`` -> the diagnosis' first significant effect (nothing significant but terms proposed for an
+    unexplained residual: ``polynomial_drag``); otherwise check the vocabulary name."""
+    proposed = bool(getattr(diagnosis, "unexplained", None) and diagnosis.unexplained.get("terms"))
+    if effect == "best" and diagnosis is not None and diagnosis.best is None and proposed:
+        return "polynomial_drag"  # nothing in the vocabulary: the terms proposed for the unexplained residual
+    if effect == "polynomial_drag" and not proposed and not (diagnosis is not None and diagnosis.model.has(effect)):
+        raise InputError("--add polynomial_drag: the diagnosis proposes no terms (its report has no 'unexplained' "
+                         "entry with terms)")
     if effect == "best":
         if diagnosis is None or diagnosis.best is None:
             raise InputError("--add best: the diagnosis found no significant effect to add "
@@ -98,6 +105,11 @@ def resolve_effect(effect: str, diagnosis=None) -> str:
 
 def _start_model(model, effect: str, diagnosis=None):
     """``model`` with ``effect`` added at the diagnosis' estimate (a starting value for the fit)."""
+    if effect == "polynomial_drag" and diagnosis is not None and getattr(diagnosis, "unexplained", None) \
+            and diagnosis.unexplained.get("terms"):
+        from .unexplained import proposal_values
+
+        return model.with_effect(effect, **proposal_values(diagnosis.unexplained, model))
     if diagnosis is None or model.has(effect):
         return model if model.has(effect) else model.with_effect(effect)
     for r in diagnosis.ranking:

@@ -38,7 +38,7 @@ __all__ = ["VOCABULARY", "NUISANCE", "COMMON_MODE", "Group", "build_groups", "co
 
 #: the candidate effects the diagnosis tries (docs/spec/effects.md), in report order
 VOCABULARY = ("quadratic_drag", "linear_drag", "added_mass", "current", "net_buoyancy", "cob_offset",
-              "thruster_lag", "thruster_asymmetry", "thruster_gain", "coupled_drag")
+              "thruster_lag", "thruster_asymmetry", "thruster_gain", "coupled_drag", "polynomial_drag")
 #: present effects whose parameters are refitted every time, as unpenalised nuisance columns
 #: (docs/diagnosis.md, "How it decides"); their own verdict is their unique share at the end
 NUISANCE = ("linear_drag", "quadratic_drag", "added_mass")
@@ -144,6 +144,13 @@ def build_groups(wf: WeakForm, model, states: np.ndarray | None = None, effects=
                                  "e.g. coast-down data) and is not fitted")
                 if len(weak) == 6:
                     g.notes[-1] = "not identifiable: " + g.notes[-1]
+        elif eff == "polynomial_drag":
+            e = model.effect(eff)
+            mask = np.asarray(e.values["mask"][0] if e is not None else np.zeros(g.size), dtype=bool).reshape(-1)
+            g.X[:, :, ~mask] = 0.0  # only the selected terms are candidates
+            if not mask.any():
+                g.notes.append("no terms selected: polynomial_drag is proposed, with its terms, by the 'unexplained' "
+                               "part of a report and added with --add polynomial_drag")
         elif eff == "cob_offset":
             up = R[:, 2, :]  # R^T e_z
             tilt = float(np.sqrt(np.mean(np.sum(up[:, :2] ** 2, axis=1))))

@@ -34,6 +34,7 @@ from .defaults import FOLDS, HORIZON, NULL_REPLICATES, WINDOW
 from .null import NullCalibration, apply_nuisance, calibrate
 from .select import CANDIDATE_COND_LIMIT, Scorer, Selection, select_effects
 from ._threads import single_threaded
+from .unexplained import find_unexplained
 from .weak import attitude_noise, perturb_states
 from .where import MANOEUVRES, dependence, manoeuvres, per_group_rms
 
@@ -101,12 +102,15 @@ class LogDiagnosis(Diagnosis):
     nuisance: list = field(default_factory=list)
     replay: object = None
     heldout: dict = field(default_factory=dict)  # (Nw, 6) held-out window-mean residuals [N, N m]
+    #: what the significant effects leave, structured and far above the noise (:mod:`.unexplained`); {}: nothing
+    unexplained: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
         m = self.model
         return {"kind": "logs", "model": str(m.path) if m.path else "", "model_effects": m.effect_names,
                 "logs": list(dict.fromkeys(tr.source for tr in self.trials)), "verdict": self.verdict,
-                "message": self.message, "ranking": self.ranking, "baseline": self.baseline, "where": self.where,
+                "message": self.message, "ranking": self.ranking, "unexplained": self.unexplained,
+                "baseline": self.baseline, "where": self.where,
                 "selection": _selection_json(self.selection), "null": self.null.to_json() if self.null else None,
                 "settings": self.settings}
 
@@ -184,7 +188,7 @@ def diagnose_logs(model, logs: Sequence | None = None, *, window: float = WINDOW
     allowed, cond = {}, {}
     for name, g in groups.items():
         cond[name] = scorer.condition([*nuisance, g]) if not g.nonlinear else float("nan")
-        blocked = any(n.startswith("not identifiable") or n.startswith("no reverse") or n.startswith("the model has no")
+        blocked = any(n.startswith(("not identifiable", "no reverse", "the model has no", "no terms selected"))
                       for n in g.notes)
         allowed[name] = not blocked and (g.nonlinear or name == "coupled_drag" or cond[name] < CANDIDATE_COND_LIMIT)
     sel = select_effects(scorer, nuisance, groups, null.thresholds, allowed)
@@ -199,6 +203,8 @@ def diagnose_logs(model, logs: Sequence | None = None, *, window: float = WINDOW
                         classes=classes, selection=sel, null=null, groups=groups, nuisance=nuisance)
     _baseline_and_where(diag, scorer, sigma_nu, sigma_att, horizon, device, velocity_errors)
     _within_noise(diag)
+    diag.unexplained = find_unexplained(diag, scorer)
+    _outside_vocabulary(diag)
     diag.verdict, diag.message = _verdict(diag)
     caveats = [f"{r['effect']}: {n}" for r in diag.ranking for n in r["notes"]
                if n.startswith(("not identifiable", "no known force", "no reverse", "the model has no", "no roll"))]
@@ -223,6 +229,21 @@ def _within_noise(diag: LogDiagnosis) -> None:
     _sort_ranking(diag.ranking)
 
 
+def _outside_vocabulary(diag: LogDiagnosis) -> None:
+    """With a residual outside the vocabulary and no missing effect, a present effect whose refit takes part of
+    it is not flagged: its parameters moved towards the unexplained shape, not to a value the data support."""
+    if not diag.unexplained or any(r["significant"] and r["status"] == "missing" for r in diag.ranking):
+        return
+    for r in diag.ranking:
+        if r["significant"] and r["status"] == "present":
+            r["significant"] = False
+            r["selected_order"] = None
+            r["notes"] = [n.replace("; they look wrong", "") for n in r["notes"]]
+            r["notes"].append(f"a refit removes {r['explained_fraction']:.0%} of the held-out residual, but a "
+                              f"residual outside the vocabulary remains (see unexplained): not claimed")
+    _sort_ranking(diag.ranking)
+
+
 def _estimates(g: Group, coef: np.ndarray, cov: np.ndarray) -> tuple[dict, list[dict]]:
     from ..effects import EFFECTS
 
@@ -234,6 +255,8 @@ def _estimates(g: Group, coef: np.ndarray, cov: np.ndarray) -> tuple[dict, list[
         params = {"d_pos": vals[:6].tolist(), "d_neg": vals[6:].tolist()}
     elif g.effect == "coupled_drag":
         params = {"C": vals.reshape(6, 21).tolist()}
+    elif g.effect == "polynomial_drag":
+        params = {"c": vals.reshape(6, -1).tolist()}
     elif len(vals) == 1:
         params = {g.param: float(vals[0])}
     else:
@@ -272,7 +295,8 @@ def ranking_rows(scorer, nuisance, groups, sel: Selection, null: NullCalibration
         params, est = _estimates(g, coef, cov)
         thr = null.thresholds.get(name, 0.0)
         notes = list(g.notes)
-        if not allowed.get(name, True) and not any(n.startswith("not identifiable") for n in notes):
+        if not allowed.get(name, True) and not any(n.startswith(("not identifiable", "no terms selected"))
+                                                   for n in notes):
             notes.append(f"not identifiable from these data (condition number {cond.get(name, float('inf')):.3g} "
                          f"with the model's own parameters)")
         if thr > INCONCLUSIVE:
@@ -382,17 +406,21 @@ def _verdict(diag: LogDiagnosis) -> tuple[str, str]:
     null_max = max(null.noise_ratio) if null.noise_ratio else 1.0
     missing = [r for r in diag.ranking if r["significant"] and r["status"] == "missing"]
     wrong = [r for r in diag.ranking if r["significant"] and r["status"] == "present"]
+    left = _unexplained_text(diag.unexplained)
     if missing:
         names = ", ".join(r["effect"] + (f" ({_gain_note(r)})" if _gain_note(r) else "") for r in missing)
         fr = ", ".join(format(r["explained_fraction"], ".2f") for r in missing)
         return "missing", (f"missing: {names} (held-out explained fraction {fr}); "
-                           f"add the first with --add {missing[0]['effect']}")
+                           f"add the first with --add {missing[0]['effect']}"
+                           + (f"; beyond them, {left}" if left else ""))
     if wrong:
         names = ", ".join(r["effect"] for r in wrong)
         fr = ", ".join(format(r["explained_fraction"], ".0%") for r in wrong)
         return "parameters", (f"nothing is missing, but the parameters of {names} look wrong (refitting them removes "
                               f"{fr} of the held-out residual); "
                               f"refit with --add {wrong[0]['effect']}")
+    if left:
+        return "unexplained", f"no vocabulary effect explains the residual: {left}"
     if all(r["null_threshold"] > INCONCLUSIVE for r in diag.ranking if r["status"] == "missing") and diag.ranking:
         return "too_short", ("too short to tell: noise alone explains more than half of the residual with every "
                              "candidate; record longer or more varied trials")
@@ -402,6 +430,23 @@ def _verdict(diag: LogDiagnosis) -> tuple[str, str]:
     return "unexplained", (f"the residual is {ratio:.1f}x the noise (null up to {null_max:.2f}) but no candidate "
                            f"effect explains it significantly: an effect outside the vocabulary, or a log problem "
                            f"(clock offset, sensor misalignment)")
+
+
+def _unexplained_text(u: dict) -> str:
+    """One sentence of the ``unexplained`` entry, or "" when it is empty."""
+    if not u:
+        return ""
+    where = "; ".join(f"{a} {p['to_noise']:.1f}x noise, follows {p['correlates_with']} (binned R2 "
+                      f"{p['binned_r2']:.2f}), largest when {p['regime']}" for a, p in u["per_axis"].items())
+    text = (f"a structured residual outside the vocabulary remains ({u['residual_to_noise']:.1f}x the noise, null up "
+            f"to {u['null_residual_to_noise']:.2f}: {where})")
+    if u["terms"]:
+        terms = ", ".join(f"{t['axis']}: {t['term']}" for t in u["terms"])
+        text += (f"; sparse regression proposes {terms} (held-out explained fraction {u['explained_fraction']:.2f}); "
+                 f"add them with --add polynomial_drag")
+    else:
+        text += "; no polynomial of the velocity explains it held out (look at the signal it follows)"
+    return text
 
 
 def _gain_note(row: dict) -> str:
@@ -447,6 +492,17 @@ def _summary(d: LogDiagnosis) -> str:
         par = _short_params(r)
         lines.append(f"  {k:2d}. {r['effect']:<19} {r['status']:<8} {r['explained_fraction']:7.3f}{alone:<15} "
                      f"threshold {r['null_threshold']:.3f}  {tag:<11} {par}")
+    u = d.unexplained
+    if u:
+        lines.append(f"unexplained (outside the vocabulary: structured, {u['residual_to_noise']:.1f}x the noise after "
+                     f"the significant effects, null up to {u['null_residual_to_noise']:.2f}):")
+        for a, p in u["per_axis"].items():
+            lines.append(f"  {a}  {p['to_noise']:5.1f}x noise; follows {p['correlates_with']} (binned R2 "
+                         f"{p['binned_r2']:.2f}); largest when {p['regime']}")
+        if u["terms"]:
+            lines.append(f"  proposed terms (tau_i = -c phi(nu_r); held-out explained fraction "
+                         f"{u['explained_fraction']:.2f}): " + ", ".join(f"{t['axis']}: c = {t['coefficient']:.4g} x "
+                                                                          f"{t['term']}" for t in u["terms"]))
     lines.append(f"verdict: {d.message}")
     return "\n".join(lines)
 
@@ -455,6 +511,9 @@ def _short_params(r: dict) -> str:
     if r["effect"] == "coupled_drag":
         C = np.asarray(r["params"]["C"])
         return f"C: {int(np.sum(np.abs(C) > 1e-9))} coefficients, max |C| {np.abs(C).max():.3g}"
+    if r["effect"] == "polynomial_drag":
+        c = np.asarray(r["params"]["c"])
+        return f"c: {int(np.sum(np.abs(c) > 1e-12))} terms, max |c| {np.abs(c).max():.3g}"
     parts = []
     for k, v in r["params"].items():
         if isinstance(v, list):

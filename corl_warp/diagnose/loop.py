@@ -6,7 +6,8 @@ model, for several effects missing at once (e.g. a current, quadratic drag and a
 round diagnoses the current model, adds its best significant effect (:func:`~.add.add_effect`, which
 refits the model's own parameters and the effects added before) or, when the report carries an
 ``unexplained`` proposal and no vocabulary effect is significant, the proposed ``polynomial_drag``
-(with ``propose``); it stops when the verdict is no longer ``missing`` or ``parameters``, when an
+(with ``propose``; terms proposed in a later round join those added before); it stops when the
+verdict is no longer ``missing``, ``parameters`` or ``unexplained`` with terms, when a vocabulary
 effect would be added twice, or after ``max_rounds``.
 """
 
@@ -83,7 +84,8 @@ def diagnose_loop(model, trials: Sequence, *, max_rounds: int = MAX_ROUNDS, prop
             effect = "polynomial_drag"
         if log is not None:
             log(f"round {k + 1}: {d.verdict}: {d.message}")
-        if effect is None or d.verdict not in ("missing", "parameters", "unexplained") or effect in out.added:
+        again = effect in out.added and not (effect == "polynomial_drag" and d.best is None)  # new terms: join them
+        if effect is None or d.verdict not in ("missing", "parameters", "unexplained") or again:
             break
         rnd.added = add_effect(model, trials, effect, d, horizon=horizon, device=device)
         model = rnd.added.model

@@ -132,6 +132,12 @@ def _params_text(r: dict) -> str:
         parts = [f"C[{WRENCH_AXES[k // 21]},{AXES[COUPLED_PAIRS[k % 21][0]]}{AXES[COUPLED_PAIRS[k % 21][1]]}]="
                  f"{C.reshape(-1)[k]:.3g}" for k in big]
         return "largest: " + ", ".join(parts)
+    if r["effect"] == "polynomial_drag":
+        from ..effects.polynomial_drag import POLY_TERMS
+
+        c = np.asarray(r["params"]["c"]).reshape(6, -1)
+        nz = [(i, k) for i in range(6) for k in range(c.shape[1]) if abs(c[i, k]) > 1e-12]
+        return ", ".join(f"{WRENCH_AXES[i]}: {c[i, k]:.3g} {POLY_TERMS[k]}" for i, k in nz) or "no terms"
     out = []
     for k, v in r["params"].items():
         out.append(f"{k} = " + (("[" + ", ".join(f"{x:.4g}" for x in v) + "]") if isinstance(v, list) else f"{v:.4g}"))
@@ -193,6 +199,20 @@ def render_html(body: dict, images: dict[str, bytes], summary: str) -> str:
         parts += ["<h2>Which effect is missing</h2>", "<p>Explained fraction: share of the held-out (blocked "
                   "cross-validated) residual energy that the effect removes; significant: above its null threshold "
                   "and selected by forward selection with backward pruning.</p>", _ranking_html(body["ranking"])]
+    u = body.get("unexplained")
+    if u:
+        parts += ["<h2>Unexplained: outside the vocabulary</h2>",
+                  f"<p>After the significant effects the held-out residual is {u['residual_to_noise']:.2f} times its "
+                  f"noise level (null replicates up to {u['null_residual_to_noise']:.2f}) and structured.</p>",
+                  _table(["axis", "x noise", "follows", "binned R2", "largest when"],
+                         [[a, p["to_noise"], p["correlates_with"], p["binned_r2"], p["regime"]]
+                          for a, p in u["per_axis"].items()])]
+        if u["terms"]:
+            parts += [f"<p>Proposed terms (sparse regression, held-out explained fraction "
+                      f"{u['explained_fraction']:.2f}; tau_i = -c phi(nu_r); add with <code>--add "
+                      f"polynomial_drag</code>):</p>",
+                      _table(["axis", "term", "c", "se"], [[t["axis"], t["term"], t["coefficient"], t["se"]]
+                                                          for t in u["terms"]])]
     added = body.get("added")
     if added:
         b, a = added["heldout"]["before"], added["heldout"]["after"]

@@ -95,6 +95,11 @@ class Scorer:
         other.y = np.asarray(y, dtype=np.float64)
         return other
 
+    def weighted_design(self, groups: Sequence[Group]) -> tuple[np.ndarray, np.ndarray]:
+        """(target (Nw, 6), columns (Nw, 6, P)) of ``groups`` in noise units: the residual less the groups'
+        fixed parts, and their columns, each axis divided by its noise level."""
+        return self._design(groups)
+
     def _design(self, groups: Sequence[Group]) -> tuple[np.ndarray, np.ndarray]:
         target = self.y.copy()
         cols = []

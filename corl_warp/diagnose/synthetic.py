@@ -11,7 +11,9 @@ published model (:data:`~corl_warp.assets.BLUEROV2_HEAVY_MODEL`). For ``quadrati
 ``added_mass`` the nominal is the base without that effect; for the others it is the base, and the
 truth is the base plus the effect at :func:`hidden_values` (:data:`HIDDEN` on the reference vehicle).
 ``thruster_gain`` hides one failed thruster (gain 0; ``thruster`` picks which). :func:`compound_case`
-hides several at once.
+hides several at once. :func:`plant_case` flies the independent RK4 plant (:mod:`.plant`) instead of
+the simulator: the base model itself ("clean", another integrator) or with a force outside the
+vocabulary (:data:`OUT_OF_VOCABULARY`: a tether, a cubic drag).
 """
 
 from __future__ import annotations
@@ -21,7 +23,8 @@ import numpy as np
 from ..effects.coupled_drag import COUPLED_PAIRS
 
 __all__ = ["D", "C", "M_A", "COUPLED", "BASE", "HIDDEN", "CASES", "VEHICLES", "FAILED_GAIN", "base_effects",
-           "hidden_values", "scaled", "case_models", "hidden_effect_case", "compound_case"]
+           "hidden_values", "scaled", "case_models", "hidden_effect_case", "compound_case", "OUT_OF_VOCABULARY",
+           "out_of_vocabulary", "plant_case"]
 
 D = [20.0, 35.0, 65.0, 1.5, 3.0, 2.5]  # [N s/m, N m s/rad] linear drag
 C = [40.0, 70.0, 140.0, 1.0, 2.5, 3.0]  # [N s^2/m^2, N m s^2/rad^2] quadratic drag
@@ -159,3 +162,38 @@ def compound_case(effects, seed: int = 0, **kwargs):
     """:func:`hidden_effect_case` of several hidden effects at once (e.g. ``("current", "quadratic_drag",
     "thruster_lag")``)."""
     return hidden_effect_case(tuple(effects), seed, **kwargs)
+
+
+#: truths outside the vocabulary (forces of :mod:`.plant`), by name, per vehicle
+def out_of_vocabulary(name: str, vehicle: str = "reference"):
+    """The extra wrench of an out-of-vocabulary truth: ``"tether"`` (a spring pulling towards a point 0.5 m
+    to the side and below the trial's start) or ``"cubic_drag"`` (drag growing with the cube of the speed)."""
+    from .plant import CubicDrag, Tether
+
+    _vehicle(vehicle)
+    if name == "tether":
+        return Tether(k=8.0 if vehicle == "reference" else 4.0, anchor=(0.0, 0.5, -0.5))
+    if name == "cubic_drag":
+        return CubicDrag(k=(60.0, 100.0, 200.0, 2.0, 4.0, 4.0) if vehicle == "reference"
+                         else (120.0, 180.0, 160.0, 1.0, 0.5, 1.2))
+    raise ValueError(f"unknown out-of-vocabulary truth '{name}' (tether, cubic_drag)")
+
+
+OUT_OF_VOCABULARY = ("tether", "cubic_drag")
+
+
+def plant_case(case: str = "clean", seed: int = 0, n_trials: int = 4, duration: float = 30.0, kind: str = "mixed",
+               noise="realistic", vehicle: str = "reference", step: float | None = None):
+    """(nominal, trials) flown by the independent RK4 plant (:mod:`.plant`, not the simulator) under the
+    excitation commands of the base model: ``case="clean"`` the base model itself (nothing is missing), or
+    an :data:`OUT_OF_VOCABULARY` truth (the base plus that force)."""
+    from ..sysid.replay import load_trials
+    from ..sysid.trials import excitation_trials
+    from .plant import STEP, rk4_logs
+
+    nominal, _ = case_models("none", vehicle=vehicle)
+    extra = () if case == "clean" else (out_of_vocabulary(case, vehicle),)
+    cmds = excitation_trials(nominal, n_trials=n_trials, duration=duration, kind=kind, seed=seed, noise="none")
+    log = rk4_logs(nominal, cmds["excitation"], extra, step=STEP if step is None else step, noise=noise,
+                   seed=seed + 1000)
+    return nominal, load_trials([log], nominal.vehicle.num_thrusters)

@@ -7,7 +7,8 @@ docs/spec/effects.md describes them and the model-file format.
 """
 
 from . import (added_mass, buoyancy, cob_offset, coupled_drag, current, hull_drag, inertia_box,  # noqa: F401
-               linear_drag, net_buoyancy, quadratic_drag, sdm, thruster_asymmetry, thruster_gain, thruster_lag)
+               linear_drag, net_buoyancy, polynomial_drag, quadratic_drag, sdm, thruster_asymmetry, thruster_gain,
+               thruster_lag)
 from .base import EFFECTS, Effect, Param, make_effect, register
 from .params import HydroParams, ThrusterParams
 

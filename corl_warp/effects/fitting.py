@@ -69,7 +69,8 @@ class FitSpec:
     COM), ``"inertia"`` (added mass: k = 6, the C_A part; the weak form adds the inertia part) or
     ``"thrust"`` (k = T, thrust [N] per thruster at the row's command, through the allocation
     matrix and the lag); ``stored_as``: fittable parameters kept in ``Effect.values`` under
-    another key (``linear_drag.d`` as ``d_pos``, equal to ``d_neg``)."""
+    another key (``linear_drag.d`` as ``d_pos``, equal to ``d_neg``); ``active``: which coefficients
+    are fitted."""
 
     params: tuple[str, ...]
     default: float
@@ -77,6 +78,9 @@ class FitSpec:
     regressor: Callable[[str, Motion], np.ndarray] | None = None
     enters: str = "wrench"
     stored_as: dict[str, str] = field(default_factory=dict)
+    #: ``(effect, param) -> bool array`` of the parameter's shape: the coefficients a fit frees (the others
+    #: keep their values; ``polynomial_drag``'s selected terms), None: all
+    active: Callable | None = None
 
     @property
     def linear(self) -> bool:

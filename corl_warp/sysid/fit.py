@@ -190,7 +190,13 @@ def _prepare(model, free: list[tuple[str, str]]):
         p = type(e).param(par)
         shape = p.shape_for(model.vehicle)
         values = param_array(model, eff, par)
+        spec = FIT_SPECS.get(eff)
+        active = spec.active(e, par) if spec is not None and spec.active is not None else None
+        if active is not None and not active.any():
+            raise InputError(f"'{eff}.{par}': no coefficient is selected for fitting (its mask is all 0)")
         for idx in np.ndindex(*shape) if shape else [()]:
+            if active is not None and not active[idx]:
+                continue
             entries.append((eff, par, idx, param_label(eff, par, idx, shape), p.unit, float(values[idx]), p.lo,
                             p.hi))
     return model, entries
