@@ -11,6 +11,28 @@ Prints the confusion table (hidden effect x the top significant effect, "-" when
 significant), the share of seeds where the hidden effect is ranked first and significant (the
 none case: nothing significant), and with --add the share where adding the top effect at least
 halves the held-out error. Writes the JSON to benchmarks/results/diagnosis_confusion.json.
+
+The loop suite (``--suite loop``) runs the whole loop (diagnose, --add best, ... until the verdict is
+no longer "missing"; :func:`corl_warp.diagnose.diagnose_loop`) on both vehicles (the reference AUV and
+the BlueROV2 Heavy) and every class of truth:
+
+    python benchmarks/diagnosis_confusion.py --suite loop --per-class 2     # a reduced run, ~30 min
+    python benchmarks/diagnosis_confusion.py --suite loop --per-class 0     # every case of every class
+
+- ``single``, ``pair``, ``triple``: one, two or three vocabulary effects hidden (simulator logs);
+  right when the loop adds exactly those effects (each once) and ends clean ("explains the data to
+  within the noise");
+- ``gain``: one failed thruster, on each thruster in turn; right as above and the diagnosis names
+  that thruster;
+- ``oov``: a tether pulling towards a point, a drag growing with the cube of the speed (the
+  independent RK4 plant, corl_warp.diagnose.plant); right when the first diagnosis raises
+  ``unexplained`` and claims no vocabulary effect;
+- ``clean``: the right model on simulator logs and on RK4-plant logs; right when the diagnosis finds
+  no effect and no ``unexplained``.
+
+It prints the table (right effects in order %, unexplained raised %, clean clean %) and writes
+benchmarks/results/diagnosis_loop.json. ``--per-class N`` takes the first N cases of each class per
+vehicle (0: all; the gain class then covers every thruster).
 """
 
 from __future__ import annotations
@@ -49,7 +71,14 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results" / "diagnosis_confusion.json"))
     ap.add_argument("--reprint", metavar="JSON", default=None, help="print the table of an earlier run's JSON")
+    ap.add_argument("--suite", choices=("single", "loop"), default="single",
+                    help="single: one hidden effect, one diagnosis (the table above); loop: every class of truth on "
+                         "both vehicles through the whole loop")
+    ap.add_argument("--per-class", type=int, default=2, help="--suite loop: cases per class and vehicle (0: all)")
+    ap.add_argument("--vehicles", nargs="*", default=["reference", "bluerov2_heavy"])
     args = ap.parse_args(argv)
+    if args.suite == "loop":
+        return loop_suite(args)
     if args.reprint:
         old = json.loads(Path(args.reprint).read_text())
         st = old["settings"]
@@ -130,6 +159,132 @@ def tabulate(runs, cases, seeds, scale, add, seconds):
     if add:
         lines.append("held-out error at least halved after adding the top effect (runs where it was found): " + ", ".join(
             f"{c} {v['halved']:.0%}" for c, v in summary.items() if v.get("halved") is not None))
+    return lines, summary
+
+
+# --------------------------------------------------------------------------- the loop suite
+
+PAIRS = (("current", "quadratic_drag"), ("thruster_lag", "quadratic_drag"), ("net_buoyancy", "thruster_asymmetry"),
+         ("cob_offset", "thruster_lag"), ("current", "added_mass"))
+TRIPLES = (("current", "quadratic_drag", "thruster_lag"), ("net_buoyancy", "cob_offset", "thruster_asymmetry"),
+           ("current", "thruster_lag", "net_buoyancy"))
+SINGLES = ("current", "quadratic_drag", "thruster_lag", "net_buoyancy", "cob_offset", "thruster_asymmetry",
+           "added_mass", "coupled_drag")
+LOOP_TARGETS = {"vocabulary": 0.8, "unexplained": 0.8, "clean": 0.9}
+
+
+def loop_cases(vehicle: str, per_class: int) -> list[dict]:
+    """The cases of the loop suite on ``vehicle`` (see the module docstring)."""
+    from corl_warp.assets import BLUEROV2_HEAVY, REFERENCE_VEHICLE
+    from corl_warp.vehicle import load_vehicle
+
+    T = load_vehicle(REFERENCE_VEHICLE if vehicle == "reference" else BLUEROV2_HEAVY).num_thrusters
+
+    def first(items):
+        items = list(items)
+        return items if per_class <= 0 else items[:per_class]
+
+    out = [{"cls": "single", "hidden": (e,)} for e in first(SINGLES)]
+    out += [{"cls": "pair", "hidden": p} for p in first(PAIRS)]
+    out += [{"cls": "triple", "hidden": t} for t in first(TRIPLES)]
+    thrusters = list(range(T)) if per_class <= 0 else [(k * (T // 2) + 1) % T for k in range(per_class)]
+    out += [{"cls": "gain", "hidden": ("thruster_gain",), "thruster": j} for j in thrusters]
+    out += [{"cls": "oov", "hidden": (), "oov": o} for o in first(("tether", "cubic_drag"))]
+    out += [{"cls": "clean", "hidden": (), "plant": p} for p in first(("simulator", "rk4"))]
+    return out
+
+
+def loop_suite(args) -> int:
+    import numpy as np
+    import warp as wp
+
+    from corl_warp.diagnose import diagnose_logs, diagnose_loop
+    from corl_warp.diagnose.synthetic import hidden_effect_case, plant_case
+
+    runs = []
+    t_start = time.time()
+    k = 0
+    for vehicle in args.vehicles:
+        for case in loop_cases(vehicle, args.per_class):
+            seed = args.first_seed + k
+            k += 1
+            kind = KINDS[k % len(KINDS)]
+            t0 = time.time()
+            run = {"vehicle": vehicle, "cls": case["cls"], "hidden": list(case["hidden"]), "seed": seed, "kind": kind}
+            if case["cls"] in ("oov", "clean"):
+                if case.get("plant") == "simulator":
+                    nominal, _, trials = hidden_effect_case("none", seed, kind=kind, vehicle=vehicle, device=args.device)
+                else:
+                    nominal, trials = plant_case(case.get("oov", "clean"), seed, kind=kind, vehicle=vehicle)
+                run["truth"] = case.get("oov") or f"clean ({case.get('plant')})"
+                d = diagnose_logs(nominal, trials=trials, seed=seed, replicates=args.replicates, device=args.device,
+                                  velocity_errors=False)
+                sig = [r["effect"] for r in d.ranking if r["significant"]]
+                run.update(significant=sig, verdict=d.verdict, unexplained=bool(d.unexplained),
+                           terms=[f"{t['axis']}:{t['term']}" for t in d.unexplained.get("terms", [])])
+                run["right"] = (bool(d.unexplained) and not sig) if case["cls"] == "oov" else \
+                    (not sig and not d.unexplained and d.verdict == "clean")
+            else:
+                nominal, _, trials = hidden_effect_case(case["hidden"], seed, kind=kind, vehicle=vehicle,
+                                                        thruster=case.get("thruster", 0), device=args.device)
+                run["truth"] = " + ".join(case["hidden"]) + (f" (thruster {case['thruster']})" if "thruster" in case
+                                                            else "")
+                loop = diagnose_loop(nominal, trials, seed=seed, replicates=args.replicates, device=args.device)
+                added = loop.added
+                run.update(added=added, verdict=loop.verdict, rounds=len(loop.rounds),
+                           first_round=loop.rounds[0].diagnosis.significant)
+                right = sorted(added) == sorted(case["hidden"]) and loop.verdict == "clean"
+                if "thruster" in case and right:
+                    row = next(r for r in loop.rounds[0].diagnosis.ranking if r["effect"] == "thruster_gain")
+                    named = [n for n in row["notes"] if n.startswith("thruster ")]
+                    run["named"] = named
+                    right = bool(named) and named[0].startswith(f"thruster {case['thruster']}:") \
+                        and named[0].count("thruster ") == 1
+                run["right"] = bool(right)
+            run["seconds"] = time.time() - t0
+            runs.append(run)
+            print(f"{vehicle:<15} {case['cls']:<7} {run['truth']:<52} -> "
+                  f"{run.get('added', run.get('significant'))} {run['verdict']}"
+                  f"{' unexplained' if run.get('unexplained') else ''}  {'ok' if run['right'] else 'WRONG'} "
+                  f"({run['seconds']:.0f} s)", flush=True)
+    lines, summary = loop_table(runs, time.time() - t_start)
+    print("\n".join(lines))
+    out = Path(args.out).with_name("diagnosis_loop.json") if args.out.endswith("diagnosis_confusion.json") \
+        else Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    body = {"benchmark": "diagnosis_loop", "platform": platform.platform(), "python": platform.python_version(),
+            "warp": wp.__version__, "settings": vars(args), "summary": summary, "runs": runs, "table": "\n".join(lines)}
+    out.write_text(json.dumps(body, indent=2) + "\n")
+    print(f"wrote {out}")
+    return 0
+
+
+def loop_table(runs, seconds):
+    """(lines, summary): per vehicle and class the share right, and the three headline rates."""
+    import numpy as np
+
+    lines = ["", f"{'vehicle':<15} {'class':<7} {'runs':>5} {'right':>7}   (single/pair/triple/gain: the loop adds "
+                 "exactly the hidden effects and ends clean; oov: unexplained, nothing claimed; clean: nothing)"]
+    summary = {}
+    for v in dict.fromkeys(r["vehicle"] for r in runs):
+        for c in ("single", "pair", "triple", "gain", "oov", "clean"):
+            rs = [r for r in runs if r["vehicle"] == v and r["cls"] == c]
+            if rs:
+                rate = float(np.mean([r["right"] for r in rs]))
+                summary[f"{v}/{c}"] = {"runs": len(rs), "right": rate}
+                lines.append(f"{v:<15} {c:<7} {len(rs):>5} {rate:>7.0%}")
+    heads = {"vocabulary": ("single", "pair", "triple", "gain"), "unexplained": ("oov",), "clean": ("clean",)}
+    names = {"vocabulary": "right effects in order", "unexplained": "unexplained raised, nothing claimed",
+             "clean": "clean data clean"}
+    for key, classes in heads.items():
+        rs = [r for r in runs if r["cls"] in classes]
+        if rs:
+            rate = float(np.mean([r["right"] for r in rs]))
+            summary[key] = {"runs": len(rs), "right": rate, "target": LOOP_TARGETS[key],
+                            "target_met": rate >= LOOP_TARGETS[key]}
+            lines.append(f"{names[key]:<36} {rate:>5.0%} of {len(rs):>3}  (target >= {LOOP_TARGETS[key]:.0%})"
+                         + ("" if rate >= LOOP_TARGETS[key] else "  < target"))
+    lines.append(f"({seconds:.0f} s)")
     return lines, summary
 
 
