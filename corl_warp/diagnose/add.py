@@ -3,8 +3,8 @@
 Held-out split (the documented choice): each trial is cut into :data:`ADD_BLOCKS` contiguous
 blocks of equal duration; the even blocks (0, 2, ...) are the training set and the odd ones the
 test set, so both cover the whole of every trial. The effect is fitted on the training blocks
-with :func:`corl_warp.sysid.fit.fit_model`, the model's own drag and added-mass parameters
-refitted with it (``refit=True``):
+with :func:`corl_warp.sysid.fit.fit_model`, the model's own drag and added-mass parameters and its
+other linear effects refitted with it (``refit=True``):
 
 - a linear effect (:data:`~corl_warp.sysid.regressors.LINEAR_EFFECTS`: linear_drag, quadratic_drag,
   coupled_drag, added_mass, net_buoyancy, cob_offset, thruster_asymmetry) together with those
@@ -16,7 +16,8 @@ refitted with it (``refit=True``):
 - when the model then has a current or a thruster lag, all of these together by multiple shooting
   from the estimates so far (at most :data:`JOINT_MAX` coefficients; coupled and polynomial drag
   keep their weak-form values): fitting the two sets in turn stops short of the joint optimum
-  when they are correlated (a lag and the added mass both delay the response).
+  when they are correlated (a lag and the added mass both delay the response); then the linear
+  ones once more by the weak form.
 
 Errors on the test blocks, per axis: velocity RMSE of multiple-shooting predictions over
 ``horizon`` (:func:`corl_warp.sysid.replay.replay`) and RMS of the window-mean weak-form
@@ -131,6 +132,9 @@ def fit_effect(model, trials: Sequence[Trial], effect: str, *, refit: bool = Tru
     from ..sysid.fit import fit_model
 
     nuis = [n for n in NUISANCE if model.has(n) and n != effect] if refit else []
+    if refit:  # and the model's other linear effects (a gain, a net buoyancy, ... added before)
+        nuis += [e.name for e in model.effects if e.name in FIT_SPECS and FIT_SPECS[e.name].linear
+                 and e.name not in NUISANCE and e.name != effect and e.name in VOCABULARY]
     others = [n for n in NONLINEAR_EFFECTS if model.has(n) and n != effect] if refit else []
     spec = "linear_drag.d" if effect == "linear_drag" else effect
     weak = dict(window=window, horizon=horizon, device=device, trials=trials)
@@ -150,6 +154,10 @@ def fit_effect(model, trials: Sequence[Trial], effect: str, *, refit: bool = Tru
         # nonlinear and linear parameters together: the stages above alternate between two correlated sets
         # (a lag and the added mass both delay the response) and stop short of the joint optimum
         stages.append(fit_model(stages[-1].model, None, joint, **shooting))
+        # and the linear ones once more by the weak form, which the diagnosis scores them by
+        lin = [f for f in dict.fromkeys([spec, *nuis]) if FIT_SPECS[f.partition(".")[0]].linear]
+        if lin:
+            stages.append(fit_model(stages[-1].model, None, lin, **weak))
     last = stages[-1]
     if len(stages) == 1:
         return last

@@ -68,6 +68,9 @@ class Group:
     notes: list[str] = field(default_factory=list)
     #: coefficients (P,) -> None, or the reason why the estimate is a proxy the selection must not take
     check: Callable | None = None
+    #: (Nw, 6, P) all the columns of a group whose columns are chosen one by one (``thruster_gain``: the
+    #: thrusters), ``X`` then holds the chosen ones (the others zero); None: every column always
+    X_all: np.ndarray | None = None
 
     @property
     def size(self) -> int:
@@ -163,6 +166,7 @@ def build_groups(wf: WeakForm, model, states: np.ndarray | None = None, effects=
                 g.notes.append("no reverse commands: the reverse-thrust factor is not observable")
         elif eff == "thruster_gain":
             g.check = common_mode_gain
+            g.X_all = g.X  # the thrusters are chosen one by one (select.choose_columns)
             idle = [j for j in range(vehicle.num_thrusters) if not np.any(np.abs(wf.cmd[:, j]) >
                                                                            vehicle.thruster_dead_band[j])]
             if idle:

@@ -412,7 +412,8 @@ def _verdict(diag: LogDiagnosis) -> tuple[str, str]:
         fr = ", ".join(format(r["explained_fraction"], ".2f") for r in missing)
         return "missing", (f"missing: {names} (held-out explained fraction {fr}); "
                            f"add the first with --add {missing[0]['effect']}"
-                           + (f"; beyond them, {left}" if left else ""))
+                           + ("; beyond them a structured residual remains (see unexplained; it may be theirs, seen "
+                              "through one another: diagnose again after adding)" if left else ""))
     if wrong:
         names = ", ".join(r["effect"] for r in wrong)
         fr = ", ".join(format(r["explained_fraction"], ".0%") for r in wrong)

@@ -31,7 +31,7 @@ from ..sysid.weakform import Windows
 from .candidates import Group, fit_nonlinear
 from .defaults import FOLDS
 
-__all__ = ["CANDIDATE_COND_LIMIT", "ADD_MIN_REMAINING", "ADD_MIN_INITIAL", "DROP_MIN_INITIAL", "TIE", "make_folds",
+__all__ = ["CANDIDATE_COND_LIMIT", "MAX_CHOSEN", "choose_columns", "ADD_MIN_REMAINING", "ADD_MIN_INITIAL", "DROP_MIN_INITIAL", "TIE", "make_folds",
            "Scorer", "Selection", "select_effects", "round_one_scores"]
 
 #: condition number of the column-scaled design [nuisance, candidate] above which the candidate's columns
@@ -244,7 +244,43 @@ def _solve(G: np.ndarray, b: np.ndarray, rcond: float = 1e-12) -> np.ndarray:
     return _apply(_pinv_factor(G, rcond), b)
 
 
+MAX_CHOSEN = 0.5  # a column-by-column group takes at most this share of its columns (thrusters)
+
+
+def choose_columns(group: Group, scorer: Scorer, context: Sequence[Group]) -> None:
+    """For a group whose columns are chosen one by one (:attr:`Group.X_all`, the thrusters of
+    ``thruster_gain``): forward selection of columns by held-out energy given ``context``, each removing at
+    least :data:`ADD_MIN_REMAINING` of what remains, at most :data:`MAX_CHOSEN` of them; ``group.X`` then has
+    the chosen columns and zeros elsewhere. A fault on one or a few thrusters is found as such, and a common
+    scale on every thruster (which drag, inertia or a lag also explain) cannot be built from them."""
+    X_all = group.X_all
+    P = X_all.shape[2]
+    chosen: list[int] = []
+    e_cur = scorer.energy(list(context))
+    best_X = np.zeros_like(X_all)
+    while len(chosen) < max(1, int(MAX_CHOSEN * P)):
+        trials = {}
+        for j in range(P):
+            if j in chosen or not np.any(X_all[:, :, j]):
+                continue
+            X = np.zeros_like(X_all)
+            X[:, :, chosen + [j]] = X_all[:, :, chosen + [j]]
+            group.X = X
+            trials[j] = (scorer.energy([*context, group]), X)
+        if not trials:
+            break
+        j = min(trials, key=lambda k: trials[k][0])
+        e, X = trials[j]
+        if e_cur - e < ADD_MIN_REMAINING * e_cur:
+            break
+        chosen.append(j)
+        e_cur, best_X = e, X
+    group.X = best_X
+
+
 def _refit(group: Group, scorer: Scorer, context: Sequence[Group]) -> None:
+    if group.X_all is not None:
+        choose_columns(group, scorer, context)
     if group.nonlinear:
         target = scorer.y.copy()
         for g in context:

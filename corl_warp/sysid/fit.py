@@ -265,9 +265,12 @@ def weak_form_system(model, trials: Sequence[Trial], entries, window: float = WI
     drag / mass is observable)."""
     wf = WeakForm(trials, window)
     zero = clone_model(model)
-    for eff, par in dict.fromkeys((e[0], e[1]) for e in entries):
-        e = zero.effect(eff)
-        e.set(par, np.zeros(type(e).param(par).shape_for(zero.vehicle)))
+    for eff, par in dict.fromkeys((e[0], e[1]) for e in entries):  # the free coefficients at zero (only those)
+        cur = np.array(param_array(zero, eff, par))
+        for e_eff, e_par, idx, *_r in entries:
+            if (e_eff, e_par) == (eff, par):
+                cur[idx] = 0.0
+        zero.effect(eff).set(par, cur)
     y0 = wf.residual(zero, device=device)  # (Nw, 6)
     motion = wf.motion(zero)
     X = np.zeros((wf.num_windows, 6, len(entries)))
