@@ -83,8 +83,12 @@ def _stlsq(A: np.ndarray, b: np.ndarray, threshold: float) -> np.ndarray:
     """Sparse coefficients of b ~ A x by PySINDy's STLSQ (columns of A at unit norm)."""
     from pysindy.optimizers import STLSQ
 
+    import warnings
+
     opt = STLSQ(threshold=threshold, alpha=1e-6, max_iter=20)
-    opt.fit(A, b.reshape(-1, 1))
+    with warnings.catch_warnings():  # "eliminated all coefficients" is an answer here: nothing to propose
+        warnings.simplefilter("ignore", UserWarning)
+        opt.fit(A, b.reshape(-1, 1))
     return np.asarray(opt.coef_, dtype=np.float64).reshape(-1)
 
 
