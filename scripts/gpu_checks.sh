@@ -3,7 +3,9 @@
 # under its own time limit; the logs and the benchmarks' JSON are written straight into OUTDIR/run-<time>/
 # (so a call stopped by its time limit, or a machine taken back, still returns what was printed).
 #   usage: scripts/gpu_checks.sh OUTDIR STAGE...
-#   stages: tests[:PYTEST_K] | step | peers | concurrent | sdm | sdm-new (bf16 and held layer 1 only) | profile-sdm | ppo-host | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM[:SDM_MODE[:KEY=VALUE,...]]]]] | weights[:LIMIT_S]
+#   stages: tests[:PYTEST_K] | study:LIMIT_S[:JOBS[:EXTRA]] | step | peers | concurrent | sdm | sdm-new (bf16 and held layer 1 only) | profile-sdm | ppo-host | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM[:SDM_MODE[:KEY=VALUE,...]]]]] | weights[:LIMIT_S]
+#   (study: `corl-warp study` into /tmp/study, resumable across calls on a warm machine, under LIMIT_S;
+#   EXTRA: more study options with ',' for ' ', e.g. --quick,--iterations,30; its report is copied to OUTDIR)
 #   (weights: the reference SDM with the full default recipe, 200 epochs, resumable; the file is
 #   copied to OUTDIR/reference_sdm.pt when done)
 # Stage limits (s): tests 300 (170 cold before the bf16 test: kernel compilation), step 120 + 150, sdm 400 (each
@@ -29,6 +31,15 @@ for stage in "$@"; do
     tests|tests:*) k=${stage#tests}; k=${k#:}
             timeout 300 "$PY" -m pytest -q -s -rs tests/gpu -p no:cacheprovider ${k:+-k "$k"} 2>&1 \
               | tee -a "$out/gpu_tests.log" ;;
+    study:*) IFS=: read -r _ lim jobs extra <<< "$stage"; t0=$SECONDS
+            mkdir -p /tmp/study
+            # shellcheck disable=SC2086  # extra is a list
+            timeout "${lim:-540}" "$PY" -m corl_warp.cli study --device cuda:0 --jobs "${jobs:-8}" --out /tmp/study \
+              ${extra//,/ } 2>&1 | grep -v "^it " | tee -a "$out/study.log"
+            echo "study stage: $((SECONDS - t0)) s" | tee -a "$out/study.log" "$dest/study_times.txt"
+            mkdir -p "$out/study" && cp /tmp/study/report.* /tmp/study/results.json "$out/study/" 2>/dev/null
+            cp /tmp/study/*.png "$out/study/" 2>/dev/null
+            ls /tmp/study/cells 2>/dev/null | wc -l ;;
     step) timeout 120 "$PY" benchmarks/bench_step.py --device cuda:0 --worlds 1000 10000 100000 1000000 --policy \
             --drag box linear sdm_baked 2>&1 | tee "$out/bench_step.log"
           timeout 150 "$PY" benchmarks/bench_step.py --device cuda:0 --worlds 1000 10000 100000 1000000 --policy \
