@@ -4,6 +4,7 @@
 # (so a call stopped by its time limit, or a machine taken back, still returns what was printed).
 #   usage: scripts/gpu_checks.sh OUTDIR STAGE...
 #   stages: tests[:PYTEST_K] | study:LIMIT_S[:JOBS[:EXTRA]] | step | peers | concurrent | sdm | sdm-new (bf16 and held layer 1 only) | profile-sdm | ppo-host | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM[:SDM_MODE[:KEY=VALUE,...]]]]] | weights[:LIMIT_S]
+#   (train: SEEDS="0 1 2" runs those seeds in turn and reports their median time to 90%)
 #   (study: `corl-warp study` into /tmp/study, resumable across calls on a warm machine, under LIMIT_S;
 #   EXTRA: more study options with ',' for ' ', e.g. --quick,--iterations,30; its report is copied to OUTDIR)
 #   (weights: the reference SDM with the full default recipe, 200 epochs, resumable; the file is
@@ -70,7 +71,7 @@ for stage in "$@"; do
     train:*) IFS=: read -r _ envs iters every from mode sets <<< "$stage"
             use_new_weights
             timeout 540 "$PY" benchmarks/bench_train.py --device cuda:0 --envs "$envs" --iterations "${iters:-1200}" \
-              --eval-every "${every:-25}" --eval-from "${from:-0}" --sdm-mode "${mode:-baked}" --episodes 1000 ${sets:+--set ${sets//,/ }} \
+              --eval-every "${every:-25}" --eval-from "${from:-0}" --sdm-mode "${mode:-baked}" --episodes 1000 ${SEEDS:+--seeds $SEEDS} ${sets:+--set ${sets//,/ }} \
               2>&1 | awk '/^it /{n++; if (n%50) next} {print; fflush()}' | tee "$out/bench_train_$envs.log" ;;
     weights|weights:*) lim=${stage#weights}; lim=${lim#:}; mkdir -p /tmp/ref; t0=$SECONDS
             timeout "${lim:-540}" "$PY" -m corl_warp.cli --device cuda:0 sdm train --linear corl_warp/assets/data/linear.parquet \
