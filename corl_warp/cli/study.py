@@ -25,7 +25,7 @@ def register(subparsers) -> None:
     p.add_argument("--device", dest="study_device", default=None, metavar="DEVICE",
                    help="cpu | cuda | cuda:<k> (default: the global --device, else CUDA when present)")
     p.add_argument("--jobs", type=int, default=None, help="cells trained at once, each in its own process "
-                   "(default 1 on the CPU, 4 on CUDA)")
+                   "(default 1 on the CPU, 4 per GPU on CUDA; with --device cuda cell k runs on cuda:(k mod GPUs))")
     p.add_argument("--plant", default="assets/models/plant.toml",
                    help="the deployment plant: a model file the policies are flown on, never trained on")
     p.add_argument("--model", action="append", default=[], metavar="NAME=FILE",

@@ -9,6 +9,12 @@ env.spawn_radius=3``). The CPU main job (examples/train_sdm.py) adds, e.g.:
 
     --reward-coeffs lambda_pw=1,pw_scale=3,lambda_pf=0.5,pf_scale=0.2 --obs-normalization
     --init-std 0.5 --entropy-coef 0.005 --no-value-clip
+
+``--nproc N`` trains in N processes of this node (one per GPU: ``cuda:0`` .. ``cuda:N-1``; on the CPU
+any N, with the gloo backend), each with ``--envs`` worlds of its own, through torchrun: it runs
+``python -m torch.distributed.run --standalone --nproc-per-node N -m corl_warp.cli train ...`` with
+these settings (as ``--set PATH=VALUE``), which can also be typed directly
+(:mod:`corl_warp.train.distributed`).
 """
 
 from __future__ import annotations
@@ -16,7 +22,7 @@ from __future__ import annotations
 import argparse
 import typing
 
-__all__ = ["register", "config_from_args", "OPTIONS"]
+__all__ = ["register", "config_from_args", "launch_argv", "OPTIONS"]
 
 #: (flag, TrainConfig field path, argparse keywords, help); each default is read from TrainConfig()
 OPTIONS = (
@@ -92,6 +98,9 @@ def register(subparsers) -> None:
     p.add_argument("--set", nargs="+", default=[], metavar="PATH=VALUE",
                    help="set any TrainConfig field, e.g. ppo.desired_kl=0.02 env.spawn_radius=3 (applied last)")
     p.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads (1 is best on a shared machine)")
+    p.add_argument("--nproc", type=positive_int, default=None, metavar="N",
+                   help="train in N processes through torchrun, each with --envs worlds: one per GPU on CUDA "
+                        "(N at most the visible GPUs), any N on the CPU (gloo); rank 0 logs and writes")
     p.set_defaults(func=run)
 
 
@@ -124,10 +133,56 @@ def run(args) -> int:
     # checkpoints get new iteration numbers)
     check_outputs(dirs={"--out": (cfg.out, ["config.json"])},
                   inputs={"--model": cfg.model if cfg.model not in DRAG_MODELS else None, "--resume": cfg.resume})
+    if args.nproc is not None and args.nproc > 1:
+        return _launch(args.nproc, cfg, args.threads)
     result = train(cfg)
+    from ..train.distributed import ranks_from_env
+
+    if not ranks_from_env().main:
+        return 130 if result.interrupted else 0
     if result.history:
         h = result.history
         per_it = sum(r["collect_s"] + r["learn_s"] for r in h) / len(h)
         print(f"done: {len(h)} iterations in {result.seconds:.0f} s ({per_it:.2f} s/it); "
               f"checkpoint {result.checkpoint}")
     return 130 if result.interrupted else 0
+
+
+def launch_argv(cfg, device: str, threads: int | None = None) -> list[str]:
+    """``corl_warp.cli`` arguments that train ``cfg`` on ``device`` ("cpu" or "cuda": each process its
+    own GPU): every setting that differs from TrainConfig's defaults as one ``--set PATH=VALUE``."""
+    from ..train.config import override_items
+
+    items = override_items(cfg, skip=("device",))
+    return (["--device", device, "train"] + (["--set", *items] if items else [])
+            + (["--threads", str(threads)] if threads else []))
+
+
+def _launch(nproc: int, cfg, threads: int | None) -> int:
+    """``cfg`` trained in ``nproc`` processes by torch.distributed.run; its exit status."""
+    import shlex
+    import signal
+    import subprocess
+
+    import torch
+
+    from ..errors import InputError
+    from ..train.distributed import check_nproc, ranks_from_env, torchrun_command
+    from ..train.runner import resolve_device
+
+    if ranks_from_env().distributed:
+        raise InputError("--nproc inside a torchrun process: start either torchrun or --nproc, not both")
+    if cfg.device not in (None, "cpu", "cuda"):
+        raise InputError(f"--nproc uses cuda:0 .. cuda:{nproc - 1} (one per process): pass --device cuda, "
+                         f"not {cfg.device}")
+    device = resolve_device(cfg.device)
+    check_nproc(nproc, device, torch.cuda.device_count() if device.startswith("cuda") else 0)
+    cmd = torchrun_command(nproc, launch_argv(cfg, "cuda" if device.startswith("cuda") else "cpu", threads))
+    print(f"launching {nproc} processes: {shlex.join(cmd)}", flush=True)
+    proc = subprocess.Popen(cmd)
+    try:
+        return proc.wait()
+    except KeyboardInterrupt:  # Ctrl-C reaches the workers itself; SIGTERM (here) is passed on: they save a checkpoint
+        proc.send_signal(signal.SIGTERM)
+        proc.wait()
+        return 130

@@ -18,7 +18,9 @@ and ``eval_plant.json`` (:func:`corl_warp.train.evaluate.evaluate`, buoyancy dra
 ``eval_own_nominal.json`` with the nominal buoyancy; payload cells also ``eval_own_payload.json``), ``mission/`` (:mod:`corl_warp.study.mission`) and, when all of these are
 done, ``result.json``. Every step is skipped when its file exists, so a re-run does only what is
 left; a cell that raised writes ``error.txt``, is reported as failed, and the other cells go on.
-With ``jobs > 1`` cells run in separate processes (spawned: each its own CUDA context).
+With ``jobs > 1`` cells run in separate processes (spawned: each its own CUDA context); on a node
+with several GPUs (``--device cuda`` or none given) cell k of a batch runs on ``cuda:(k mod n_gpus)``
+(:func:`cell_devices`); a device pinned as ``cuda:<k>`` keeps every cell there.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ from ..io.atomic import atomic_write_text
 from .recipe import CPU_RECIPE, DR_NOMINAL, GPU_RECIPE, PAYLOAD_MASS, STUDY_MODELS, Recipe, check_recipe
 
 __all__ = ["Cell", "StudySettings", "study_cells", "payload_cells", "run_cell", "run_study", "check_inputs",
-           "TANK_REWARDS", "DRAGS"]
+           "cell_devices", "TANK_REWARDS", "DRAGS"]
 
 DRAGS = ("box", "linear", "sdm")
 TANK_REWARDS = ("conservative", "balanced", "aggressive")
@@ -67,7 +69,7 @@ class StudySettings:
     quick: bool = False
     seeds: int | None = None  # None: 1 quick, 3 full
     device: str | None = None
-    jobs: int | None = None  # concurrent cells; None: 1 on the CPU, 4 on CUDA
+    jobs: int | None = None  # concurrent cells; None: 1 on the CPU, 4 per GPU on CUDA
     plant: str = STUDY_MODELS["plant"]
     models: dict = field(default_factory=lambda: {k: STUDY_MODELS[k] for k in DRAGS})
     recipe: Recipe | None = None  # None: the device's (CPU_RECIPE or GPU_RECIPE)
@@ -281,11 +283,36 @@ def _jobs(settings: StudySettings, device: str) -> int:
         if settings.jobs < 1:
             raise InputError(f"--jobs must be >= 1, got {settings.jobs}")
         return settings.jobs
-    return 4 if device.startswith("cuda") else 1
+    return 4 * _spread_gpus(settings, device) if device.startswith("cuda") else 1
+
+
+def _spread_gpus(settings: StudySettings, device: str) -> int:
+    """The GPUs the cells are spread over: all visible ones unless a GPU is pinned (``cuda:<k>``)."""
+    return max(1, _gpu_count(device)) if device.startswith("cuda") and settings.device in (None, "cuda") else 1
+
+
+def cell_devices(requested: str | None, resolved: str, n_cells: int, n_gpus: int, jobs: int) -> list[str | None]:
+    """The device setting of each of ``n_cells`` cells: with ``jobs > 1`` on CUDA and no GPU pinned
+    (``requested`` None or "cuda"), cell k on ``cuda:(k mod n_gpus)``; otherwise every cell as
+    ``requested`` (the CPU's behaviour, and a pinned ``cuda:<k>``'s)."""
+    if jobs > 1 and resolved.startswith("cuda") and requested in (None, "cuda") and n_gpus > 1:
+        return [f"cuda:{k % n_gpus}" for k in range(n_cells)]
+    return [requested] * n_cells
+
+
+def _gpu_count(device: str) -> int:
+    if not device.startswith("cuda"):
+        return 0
+    import torch
+
+    return torch.cuda.device_count()
 
 
 def run_cells(cells: list[Cell], settings: StudySettings, jobs: int, say=print) -> list[dict]:
-    """Run ``cells`` (``jobs`` at a time in spawned processes when > 1); results in the cells' order."""
+    """Run ``cells`` (``jobs`` at a time in spawned processes when > 1, spread over the node's GPUs by
+    :func:`cell_devices`); results in the cells' order."""
+    from ..train.runner import resolve_device
+
     results: dict[str, dict] = {}
 
     def note(r):
@@ -303,11 +330,13 @@ def run_cells(cells: list[Cell], settings: StudySettings, jobs: int, say=print) 
         import concurrent.futures as cf
         import multiprocessing as mp
 
-        sd = asdict(settings)
+        resolved = resolve_device(settings.device)
+        devices = dict(zip(cells, cell_devices(settings.device, resolved, len(cells), _gpu_count(resolved), jobs)))
         pending = list(cells)
         while pending:
             with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-                futs = {pool.submit(_run_cell_job, asdict(c), sd): c for c in pending}
+                futs = {pool.submit(_run_cell_job, asdict(c), asdict(replace(settings, device=devices[c]))): c
+                        for c in pending}
                 broken = []
                 for f in cf.as_completed(futs):
                     c = futs[f]
@@ -340,11 +369,14 @@ def run_study(settings: StudySettings, say=print) -> dict:
     out = Path(settings.out)
     out.mkdir(parents=True, exist_ok=True)
     recipe = _recipe(settings, device)
+    gpus = _spread_gpus(settings, device)
     atomic_write_text(out / "study.json", json.dumps({"settings": asdict(replace(settings, recipe=recipe)),
-                                                      "device": device, "jobs": jobs}, indent=1, default=str) + "\n")
+                                                      "device": device, "jobs": jobs, "gpus": gpus},
+                                                     indent=1, default=str) + "\n")
     t0 = time.time()
     cells = study_cells(settings)
-    say(f"study: {len(cells)} cells{' (quick)' if settings.quick else ''} on {device}, {jobs} at a time "
+    where = f"{gpus} GPUs (cell k on cuda:k mod {gpus})" if gpus > 1 and jobs > 1 else device
+    say(f"study: {len(cells)} cells{' (quick)' if settings.quick else ''} on {where}, {jobs} at a time "
         f"-> {out}")
     results = run_cells(cells, settings, jobs, say)
     extra = payload_cells(settings, results)
@@ -353,7 +385,7 @@ def run_study(settings: StudySettings, say=print) -> dict:
         results += run_cells(extra, settings, jobs, say)
     wall = time.time() - t0
     say(f"cells done in {wall:.0f} s; writing the report")
-    meta = {"device": device, "jobs": jobs, "wall_s_this_run": round(wall, 1), "quick": settings.quick,
+    meta = {"device": device, "jobs": jobs, "gpus": gpus, "wall_s_this_run": round(wall, 1), "quick": settings.quick,
             "seeds": settings.num_seeds(), "plant": str(settings.plant), "models": dict(settings.models),
             "load_average": _load()}
     return write_report(out, results, meta)

@@ -179,6 +179,11 @@ def _figures(out: Path, arms, lines):
     lines.append("")
 
 
+def _over_gpus(meta: dict) -> str:
+    gpus = meta.get("gpus") or 1
+    return f" over {gpus} GPUs" if gpus > 1 and (meta.get("jobs") or 1) > 1 else ""
+
+
 def write_report(out: str | Path, results: list[dict], meta: dict) -> dict:
     """Write ``report.md``, ``report.html`` and ``results.json`` into ``out``; returns the results data."""
     out = Path(out)
@@ -188,7 +193,7 @@ def write_report(out: str | Path, results: list[dict], meta: dict) -> dict:
     lines = ["# corl-warp study", ""]
     kind = "quick study (balanced tank cell per drag model, one seed)" if meta.get("quick") else "full study"
     lines += [f"{kind}: {len(done)} cells done, {len(failed)} failed; device {meta.get('device')}, "
-              f"{meta.get('jobs')} cell(s) at a time; wall time of this run {meta.get('wall_s_this_run')} s "
+              f"{meta.get('jobs')} cell(s) at a time{_over_gpus(meta)}; wall time of this run {meta.get('wall_s_this_run')} s "
               f"(load average {meta.get('load_average')}).",
               f"Every policy was trained on its drag model and flown zero-shot on the plant `{meta.get('plant')}` "
               f"(drag models: {', '.join(f'{k} = `{v}`' for k, v in meta.get('models', {}).items())}).", ""]

@@ -29,8 +29,8 @@ from pathlib import Path
 from ..errors import InputError
 
 __all__ = ["PoseEnvConfig", "PPOConfig", "PolicyConfig", "ViewConfig", "TrainConfig", "ppo_train_cfg",
-           "apply_overrides", "config_fields", "get_field", "set_field", "default_num_envs", "DRAG_MODELS",
-           "CUDA_DEFAULT_ENVS", "CPU_DEFAULT_ENVS"]
+           "apply_overrides", "override_items", "config_fields", "get_field", "set_field", "default_num_envs",
+           "DRAG_MODELS", "CUDA_DEFAULT_ENVS", "CPU_DEFAULT_ENVS"]
 
 DRAG_MODELS = ("box", "linear", "sdm")
 CUDA_DEFAULT_ENVS = 10_000  # parallel worlds when num_envs is not given, on CUDA
@@ -302,3 +302,26 @@ def apply_overrides(cfg, items, cls=None):
         path = _resolve_path(cls, key.strip())
         cfg = set_field(cfg, path, _parse(text, fields[path][0], path))
     return cfg
+
+
+def _format(value) -> str:
+    if value is None:
+        return "none"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, tuple):
+        return ",".join(str(int(v)) for v in value)
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+def override_items(cfg, skip: tuple[str, ...] = ()) -> list[str]:
+    """The ``"path=value"`` strings that make ``cfg`` from its class's defaults (the inverse of
+    :func:`apply_overrides`: ``apply_overrides(type(cfg)(), override_items(cfg)) == cfg``), leaving out
+    the paths in ``skip``."""
+    defaults = type(cfg)()
+    items = []
+    for path in config_fields(type(cfg)):
+        value = get_field(cfg, path)
+        if path not in skip and value != get_field(defaults, path):
+            items.append(f"{path}={_format(value)}")
+    return items

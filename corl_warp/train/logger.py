@@ -96,7 +96,9 @@ class IterationLogger(Logger):
             "action_std": float(stats_dict.get("Model/mean_policy_std", math.nan)),
             "losses": {k: float(v) for k, v in loss_dict.items()},
         }
-        rec["env_steps_per_s"] = self.cfg["num_steps_per_env"] * self.num_envs / max(rec["collect_s"], 1e-9)
+        # all processes' worlds (torchrun: gpu_world_size processes of num_envs worlds each, in step)
+        rec["env_steps_per_s"] = (self.cfg["num_steps_per_env"] * self.num_envs * self.gpu_world_size
+                                  / max(rec["collect_s"], 1e-9))
         if self.writer is not None:  # rsl-rl writes the per-step figures of extras["log"]; these are per episode
             for key in EPISODE_SCALARS:
                 if key in ep and not math.isnan(ep[key]):

@@ -133,6 +133,32 @@ class PoseRunner(OnPolicyRunner):
             episode_stats=getattr(env, "episode_stats", None), print_fn=print_fn, verbose=verbose,
             on_record=on_record)
 
+    def _configure_multi_gpu(self) -> None:
+        """rsl-rl's multi-GPU configuration (``cfg["multi_gpu"]``, the ranks, the process group), also on
+        the CPU: rsl-rl's own makes an NCCL group on ``cuda:<local_rank>``; here a CPU run gets a gloo
+        group, and a process group made before (by the caller) is used as it is. Its PPO then broadcasts
+        the parameters at the start and all-reduces the gradients (:mod:`corl_warp.train.distributed`)."""
+        from .distributed import init_process_group, ranks_from_env
+
+        ranks = ranks_from_env()
+        import torch.distributed as dist
+
+        on_cuda = str(self.device).startswith("cuda")
+        if not ranks.distributed or (on_cuda and not (dist.is_available() and dist.is_initialized())):
+            super()._configure_multi_gpu()
+            return
+        if on_cuda and self.device != f"cuda:{ranks.local_rank}":
+            raise InputError(f"device '{self.device}' does not match this process's cuda:{ranks.local_rank}")
+        self.gpu_world_size, self.is_distributed = ranks.world_size, True
+        self.gpu_local_rank, self.gpu_global_rank = ranks.local_rank, ranks.rank
+        self.cfg["multi_gpu"] = {"global_rank": ranks.rank, "local_rank": ranks.local_rank,
+                                 "world_size": ranks.world_size}
+        init_process_group(self.device, ranks)
+        if on_cuda:
+            import torch
+
+            torch.cuda.set_device(ranks.local_rank)
+
     def save(self, path: str, infos: dict | None = None) -> None:
         """rsl-rl's checkpoint, moved into place only when complete."""
         with atomic_path(path) as tmp:
@@ -207,34 +233,39 @@ def train(cfg: TrainConfig, model=None, print_fn=print, on_iteration=None) -> Tr
     saved and exported as at the end of a full run)."""
     import torch
 
+    from .distributed import agree_any, rank_device, rank_seed, ranks_from_env
     from .env import AUVPoseEnv
 
     t_start = time.time()
     cfg.validate()
-    # multi-GPU (torchrun): one process per GPU, device cuda:LOCAL_RANK, own env seeds per rank
-    rank, local_rank = int(os.getenv("RANK", "0")), int(os.getenv("LOCAL_RANK", "0"))
-    distributed = int(os.getenv("WORLD_SIZE", "1")) > 1
-    device = resolve_device(cfg.device if cfg.device or not distributed else f"cuda:{local_rank}")
+    # several processes (torchrun): each on its own device with its own seeds; rank 0 alone writes
+    ranks = ranks_from_env()
+    device = rank_device(cfg.device, ranks)
+    main = ranks.main
+    if not main:
+        print_fn = _silent
     if cfg.resume:  # a missing or unreadable checkpoint fails now, before any work or any file written
         read_checkpoint(cfg.resume)
     model = model if model is not None else resolve_model(cfg.drag, cfg.model)
     # seeded after the model is loaded (an SDM's torch module draws from torch's generator while it is
     # built), so a run does not depend on whether its model was loaded here or by the caller
-    seed = cfg.env.seed
+    seed = rank_seed(cfg.env.seed, ranks)
     torch.manual_seed(seed)
     np.random.seed(seed % (2 ** 32))
-    env = AUVPoseEnv(model, replace(cfg.env, seed=seed + 100_003 * rank), device=device)
+    env = AUVPoseEnv(model, replace(cfg.env, seed=seed), device=device)
     n = env.num_envs
     out = Path(cfg.out)
     train_cfg = ppo_train_cfg(cfg)
 
-    def on_record(rec):
-        if on_iteration is not None and on_iteration(runner, rec):
+    def on_record(rec):  # every process calls it: the processes stop together when any asks to
+        if on_iteration is not None and agree_any(bool(on_iteration(runner, rec)), device):
             raise StopTraining
 
     interrupted = False
     with contextlib.ExitStack() as closing:
-        if cfg.view.enabled and rank == 0:
+        if ranks.distributed:  # the process group PoseRunner makes is closed with the run (one made before is kept)
+            closing.callback(_close_group_made_here, _group_exists())
+        if cfg.view.enabled and main:
             env, viewer = _with_live_view(env, cfg, print_fn)
             closing.callback(viewer.close)  # frees its port however training ends
         runner = PoseRunner(env, train_cfg, str(out), device, print_fn=print_fn, verbose=cfg.verbose,
@@ -247,32 +278,58 @@ def train(cfg: TrainConfig, model=None, print_fn=print, on_iteration=None) -> Tr
             runner.load(cfg.resume, map_location=device)
             it = runner.current_learning_iteration
             print_fn(f"resumed from {cfg.resume}: {0 if it is None else it + 1} iterations done")
-        out.mkdir(parents=True, exist_ok=True)
-        if not (model.path is not None and _same_file(model.path, out / "model.toml")):  # never over its input
-            model.save(out / "model.toml")
-        atomic_write_text(out / "config.json", json.dumps(
-            {"train": _config_json(cfg), "env": env.cfg, "effects": model.effect_names, "device": device,
-             "obs": list(_obs_names()), "rsl_rl": train_cfg}, indent=2, default=str) + "\n")
-        print_fn(f"training {n} envs on {device}: drag {cfg.drag if cfg.model is None else cfg.model}, "
+        if main:
+            out.mkdir(parents=True, exist_ok=True)
+            if not (model.path is not None and _same_file(model.path, out / "model.toml")):  # never over its input
+                model.save(out / "model.toml")
+            atomic_write_text(out / "config.json", json.dumps(
+                {"train": _config_json(cfg), "env": env.cfg, "effects": model.effect_names, "device": device,
+                 "processes": ranks.world_size, "obs": list(_obs_names()), "rsl_rl": train_cfg},
+                indent=2, default=str) + "\n")
+        where = device if not ranks.distributed else f"each of {ranks.world_size} processes ({_devices(device, ranks)})"
+        print_fn(f"training {n} envs on {where}: drag {cfg.drag if cfg.model is None else cfg.model}, "
                  f"reward {cfg.env.reward}, {cfg.iterations} iterations x {cfg.ppo.num_steps_per_env} steps -> {out}")
         try:
             try:
                 runner.learn(num_learning_iterations=int(cfg.iterations), init_at_random_ep_len=True)
             except StopTraining:
-                runner.save(str(_checkpoint_path(runner, out)))
+                if main:
+                    runner.save(str(_checkpoint_path(runner, out)))
                 print_fn(f"stopped by on_iteration after iteration {runner.current_learning_iteration + 1}")
             checkpoint = _checkpoint_path(runner, out)
         except KeyboardInterrupt:
             interrupted = True
             checkpoint = _checkpoint_path(runner, out)
-            runner.save(str(checkpoint))
+            if main:
+                runner.save(str(checkpoint))
             print_fn(f"interrupted: saved {checkpoint}"
                      + ("; the policy is exported when a run finishes (--resume it)" if cfg.export else ""))
     # an interrupted run leaves exported/ as it was: a half-trained policy never replaces a finished one
-    exported = _export(runner, out) if cfg.export and rank == 0 and not interrupted else {}
+    exported = _export(runner, out) if cfg.export and main and not interrupted else {}
     if exported:
         print_fn(f"exported {', '.join(str(p) for p in exported.values())}")
     return TrainResult(out, checkpoint, runner.logger.history, exported, interrupted, time.time() - t_start)
+
+
+def _group_exists() -> bool:
+    import torch.distributed as dist
+
+    return dist.is_available() and dist.is_initialized()
+
+
+def _close_group_made_here(existed_before: bool) -> None:
+    import torch.distributed as dist
+
+    if not existed_before and _group_exists():
+        dist.destroy_process_group()
+
+
+def _silent(*args, **kwargs) -> None:
+    """The print of the processes other than rank 0."""
+
+
+def _devices(device: str, ranks) -> str:
+    return "cpu, gloo" if device == "cpu" else "cuda:<local rank>, nccl"
 
 
 def _same_file(a: Path, b: Path) -> bool:
