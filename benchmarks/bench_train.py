@@ -13,6 +13,11 @@ not the evaluations, which a user would not run that often.
 With several ``--seeds`` the seeds run one after another (same settings, same machine) and the
 summary gives the median time to target and its spread (min, max) over the seeds; a seed that does
 not reach the target counts as not reached, and the median is reported only when most seeds reach it.
+
+On several GPUs of one node, the same under torchrun (each process ``--envs`` worlds on its own GPU;
+rank 0 evaluates, prints and writes the JSON, its env-steps/s count all processes' worlds):
+
+    torchrun --standalone --nproc-per-node 4 benchmarks/bench_train.py --device cuda --envs 10000 --iterations 400
 """
 
 from __future__ import annotations
@@ -63,13 +68,18 @@ def main() -> None:
     args = ap.parse_args()
 
     import warp as wp
+    from corl_warp.train.distributed import ranks_from_env
 
     wp.config.log_level = wp.LOG_WARNING
     setup_threads(args.device)
+    main_rank = ranks_from_env().main
+    say = print if main_rank else (lambda *a, **k: None)
     runs = []
     for seed in args.seeds:
-        print(f"=== seed {seed}", flush=True)
-        runs.append(run_seed(args, job, sdm_model, seed))
+        say(f"=== seed {seed}", flush=True)
+        runs.append(run_seed(args, job, sdm_model, seed, say))
+    if not main_rank:
+        return
     summary = seed_summary([r["summary"] for r in runs], args.target)
     if len(runs) > 1:
         t = summary["time_to_target_s"]
@@ -80,7 +90,8 @@ def main() -> None:
     payload = {"env": environment(runs[0]["device"]), "settings": {**vars(args), "train_config": runs[0]["config"]},
                "summary": summary, "seeds": [{k: r[k] for k in ("seed", "summary", "evaluations", "history")}
                                              for r in runs]}
-    path = save(f"bench_train-{args.envs}", payload)
+    procs = runs[0]["summary"]["processes"]
+    path = save(f"bench_train-{args.envs}" + (f"-x{procs}" if procs > 1 else ""), payload)
     print(f"wrote {path}")
 
 
@@ -96,23 +107,27 @@ def seed_summary(summaries: list[dict], target: float) -> dict:
                 "min": values[0] if values else None, "max": values[-1] if values else None}
 
     out = {"seeds": len(summaries), "seeds_reached": len(reached), "target": target,
+           "processes": summaries[0]["processes"],
            "time_to_target_s": spread(times) if majority else {"median": None, "min": None, "max": None},
            "iterations_to_target": spread([s["iterations_to_target"] for s in reached])}
     for key in ("collect_s_per_iteration_median", "update_s_per_iteration_median",
-                "env_steps_per_s_collection_median"):
+                "env_steps_per_s_collection_median", "iterations_per_s_median"):
         out[key] = spread([s[key] for s in summaries])
     return out
 
 
-def run_seed(args, job, sdm_model, seed: int) -> dict:
-    """One training run to the target at ``seed``: its summary, evaluations and per-iteration history."""
+def run_seed(args, job, sdm_model, seed: int, say=print) -> dict:
+    """One training run to the target at ``seed``: its summary, evaluations and per-iteration history
+    (under torchrun: rank 0 evaluates; its decision to stop stops every process)."""
     import warp as wp
     from corl_warp.model import load_model
     from corl_warp.train.config import apply_overrides
     from corl_warp.train.evaluate import EvalConfig, evaluate
-    from corl_warp.train.runner import resolve_device, train
+    from corl_warp.train.distributed import rank_device, ranks_from_env
+    from corl_warp.train.runner import train
 
-    device = resolve_device(args.device)
+    ranks = ranks_from_env()
+    device = rank_device(args.device, ranks)
     if args.sdm_mode == "auto":
         model, _ = sdm_model(Path(args.model), device)
     else:
@@ -125,7 +140,7 @@ def run_seed(args, job, sdm_model, seed: int) -> dict:
 
     def on_iteration(runner, rec) -> bool:
         it = rec["it"]
-        if it < args.eval_from or (it + 1) % args.eval_every:
+        if not ranks.main or it < args.eval_from or (it + 1) % args.eval_every:
             return False
         t = time.perf_counter()
         policy = runner.alg.get_policy().as_jit().to(device).eval()
@@ -138,7 +153,7 @@ def run_seed(args, job, sdm_model, seed: int) -> dict:
         evals.append({"iteration": it + 1, "train_s": train_s, "success_rate": rep["success_rate"],
                       "median_pos_err_m": rep["final_pos_err_m"]["median"],
                       "median_ori_err_deg": rep["final_ori_err_deg"]["median"], "eval_s": dt})
-        print(f"  eval at iteration {it + 1}: success {rep['success_rate']:.1%} of {args.episodes} "
+        say(f"  eval at iteration {it + 1}: success {rep['success_rate']:.1%} of {args.episodes} "
               f"(training time so far {train_s:.1f} s; evaluation took {dt:.1f} s)", flush=True)
         if rep["success_rate"] >= args.target:
             clock["reached"] = evals[-1]
@@ -150,10 +165,10 @@ def run_seed(args, job, sdm_model, seed: int) -> dict:
                   env=replace(job.env, num_envs=args.envs, seed=seed))
     cfg = apply_overrides(cfg, args.set)
     clock["t0"] = time.perf_counter()
-    result = train(cfg, model=model, on_iteration=on_iteration)
+    result = train(cfg, model=model, on_iteration=on_iteration, print_fn=say)
     hist = result.history
     skip = hist[2:] if len(hist) > 4 else hist  # the first iterations carry graph capture and warm-up
-    steps = cfg.ppo.num_steps_per_env * cfg.env.num_envs
+    steps = cfg.ppo.num_steps_per_env * cfg.env.num_envs * ranks.world_size  # samples of all processes
     summary = {
         "envs": args.envs, "sdm_mode": mode, "iterations_run": len(hist),
         "reached_target": clock["reached"] is not None, "target": args.target,
@@ -162,13 +177,14 @@ def run_seed(args, job, sdm_model, seed: int) -> dict:
         "collect_s_per_iteration_median": statistics.median(r["collect_s"] for r in skip),
         "update_s_per_iteration_median": statistics.median(r["learn_s"] for r in skip),
         "env_steps_per_s_collection_median": statistics.median(steps / r["collect_s"] for r in skip),
-        "samples_per_iteration": steps,
+        "samples_per_iteration": steps, "processes": ranks.world_size,
+        "iterations_per_s_median": 1.0 / statistics.median(r["collect_s"] + r["learn_s"] for r in skip),
     }
-    print(f"\n{'envs':>7s} {'mode':>6s} {'collect s/it':>12s} {'update s/it':>11s} {'env-steps/s':>12s} "
+    say(f"\n{'envs':>7s} {'mode':>6s} {'collect s/it':>12s} {'update s/it':>11s} {'env-steps/s':>12s} "
           f"{'it to ' + format(args.target, '.0%'):>9s} {'time to target':>14s}")
     ttt = f"{summary['time_to_target_s']:.1f} s" if summary["reached_target"] else "not reached"
     itt = str(summary["iterations_to_target"]) if summary["reached_target"] else "-"
-    print(f"{args.envs:7d} {str(mode):>6s} {summary['collect_s_per_iteration_median']:12.4f} "
+    say(f"{args.envs:7d} {str(mode):>6s} {summary['collect_s_per_iteration_median']:12.4f} "
           f"{summary['update_s_per_iteration_median']:11.4f} {summary['env_steps_per_s_collection_median']:12.3e} "
           f"{itt:>9s} {ttt:>14s}")
     return {"seed": seed, "device": device, "config": asdict(cfg), "summary": summary, "evaluations": evals,

@@ -36,6 +36,9 @@ def main() -> None:
     out, dumps, iterations, stop_at = sys.argv[1], Path(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
     rank = int(os.environ["RANK"])
     torch.set_num_threads(1)
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING
 
     def on_iteration(runner, rec) -> bool:
         it = rec["it"]

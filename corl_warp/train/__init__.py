@@ -9,6 +9,8 @@
 - :mod:`corl_warp.train.runner`: :func:`train`, with :class:`PoseRunner` (rsl-rl's ``OnPolicyRunner``).
 - :mod:`corl_warp.train.ppo`: :class:`PosePPO` (rsl-rl's PPO; fused Adam, action-std cap).
 - :mod:`corl_warp.train.logger`: :class:`IterationLogger` (one line per iteration, per-episode figures).
+- :mod:`corl_warp.train.distributed`: several processes under torchrun (ranks, devices, seeds, the
+  process group: gloo on the CPU, NCCL on GPUs).
 - :mod:`corl_warp.train.wrappers`: :class:`RenderWrapper` (the live view as a VecEnv wrapper).
 - :mod:`corl_warp.train.evaluate`: :func:`evaluate` a TorchScript policy on held-out episodes.
 - :mod:`corl_warp.train.policy`: :func:`load_policy`, the one loader of exported policies.

@@ -15,6 +15,11 @@ saves a checkpoint and exports nothing (a finished run's policy is never replace
 one). A ``resume`` checkpoint is read (weights only) and fitted to the networks before anything is
 written to the output folder. ``view.enabled`` streams a few worlds to a viser viewer through
 :class:`~corl_warp.train.wrappers.RenderWrapper`.
+
+Under torchrun (``corl-warp train --nproc N``) every process runs :func:`train` with its own device
+and seeds (:mod:`corl_warp.train.distributed`); rsl-rl's multi-GPU PPO keeps one policy in all of
+them; rank 0 alone prints, writes the folder, checkpoints and exports; ``on_iteration`` runs in every
+process, and the run stops where any of them asks to.
 """
 
 from __future__ import annotations
@@ -241,6 +246,8 @@ def train(cfg: TrainConfig, model=None, print_fn=print, on_iteration=None) -> Tr
     # several processes (torchrun): each on its own device with its own seeds; rank 0 alone writes
     ranks = ranks_from_env()
     device = rank_device(cfg.device, ranks)
+    if ranks.distributed and device.startswith("cuda"):
+        torch.cuda.set_device(device)  # this process's GPU is torch's current one from the start, not cuda:0
     main = ranks.main
     if not main:
         print_fn = _silent
