@@ -335,8 +335,9 @@ def run_cells(cells: list[Cell], settings: StudySettings, jobs: int, say=print) 
         pending = list(cells)
         while pending:
             with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-                futs = {pool.submit(_run_cell_job, asdict(c), asdict(replace(settings, device=devices[c]))): c
-                        for c in pending}
+                # each cell with its device, and the node's job count (its share of the host's cores)
+                mine = {c: asdict(replace(settings, device=devices[c], jobs=jobs)) for c in pending}
+                futs = {pool.submit(_run_cell_job, asdict(c), mine[c]): c for c in pending}
                 broken = []
                 for f in cf.as_completed(futs):
                     c = futs[f]

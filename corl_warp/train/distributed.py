@@ -53,7 +53,8 @@ def ranks_from_env(environ=None) -> Ranks:
         try:
             values[name] = default if text in (None, "") else int(text)
         except ValueError:
-            raise InputError(f"environment variable {name}={text!r}: expected a whole number (set by torchrun)") from None
+            raise InputError(f"environment variable {name}={text!r}: expected a whole number "
+                             f"(torchrun sets it)") from None
     r = Ranks(values["RANK"], values["LOCAL_RANK"], values["WORLD_SIZE"])
     if r.world_size < 1 or not (0 <= r.rank < r.world_size) or not (0 <= r.local_rank < r.world_size):
         raise InputError(f"RANK={r.rank}, LOCAL_RANK={r.local_rank}, WORLD_SIZE={r.world_size}: need "
