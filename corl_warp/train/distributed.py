@@ -5,8 +5,8 @@ N``, which launches it) starts N processes; each owns ``num_envs`` worlds on its
 (``cuda:<LOCAL_RANK>`` on GPUs, the CPU otherwise) and PPO runs as rsl-rl's multi-GPU PPO: the
 parameters are broadcast from rank 0 at the start, the gradients are all-reduced (averaged) at every
 mini-batch, the adaptive learning rate is rank 0's, so every process holds the same policy after
-every update. The process group is NCCL's on GPUs (rsl-rl's own set-up) and gloo's on the CPU
-(:class:`~corl_warp.train.runner.PoseRunner`). Rank 0 alone prints, logs, checkpoints and exports;
+every update. The process group is NCCL's on GPUs (as rsl-rl's own set-up, which knows NCCL only)
+and gloo's on the CPU, made by :class:`~corl_warp.train.runner.PoseRunner`'s multi-GPU configuration. Rank 0 alone prints, logs, checkpoints and exports;
 a checkpoint is rank 0's, in the one-process format, so it resumes on any number of processes.
 
 This module imports torch only inside its functions that need it.

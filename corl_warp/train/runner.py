@@ -139,25 +139,26 @@ class PoseRunner(OnPolicyRunner):
             on_record=on_record)
 
     def _configure_multi_gpu(self) -> None:
-        """rsl-rl's multi-GPU configuration (``cfg["multi_gpu"]``, the ranks, the process group), also on
-        the CPU: rsl-rl's own makes an NCCL group on ``cuda:<local_rank>``; here a CPU run gets a gloo
-        group, and a process group made before (by the caller) is used as it is. Its PPO then broadcasts
-        the parameters at the start and all-reduces the gradients (:mod:`corl_warp.train.distributed`)."""
+        """rsl-rl's multi-GPU configuration (the ranks, ``cfg["multi_gpu"]`` that its PPO reads, the process
+        group, torch's current GPU), with the backend chosen by the device: NCCL on ``cuda:<local_rank>``
+        as rsl-rl's own, gloo on the CPU (rsl-rl's own knows NCCL only); a process group made before (by
+        the caller) is used as it is. Its PPO then broadcasts the parameters at the start and all-reduces
+        the gradients (:mod:`corl_warp.train.distributed`)."""
         from .distributed import init_process_group, ranks_from_env
 
         ranks = ranks_from_env()
-        import torch.distributed as dist
-
-        on_cuda = str(self.device).startswith("cuda")
-        if not ranks.distributed or (on_cuda and not (dist.is_available() and dist.is_initialized())):
-            super()._configure_multi_gpu()
-            return
-        if on_cuda and self.device != f"cuda:{ranks.local_rank}":
-            raise InputError(f"device '{self.device}' does not match this process's cuda:{ranks.local_rank}")
-        self.gpu_world_size, self.is_distributed = ranks.world_size, True
+        self.gpu_world_size, self.is_distributed = ranks.world_size, ranks.distributed
         self.gpu_local_rank, self.gpu_global_rank = ranks.local_rank, ranks.rank
+        if not ranks.distributed:
+            self.cfg["multi_gpu"] = None
+            return
         self.cfg["multi_gpu"] = {"global_rank": ranks.rank, "local_rank": ranks.local_rank,
                                  "world_size": ranks.world_size}
+        on_cuda = str(self.device).startswith("cuda")
+        if on_cuda and self.device != f"cuda:{ranks.local_rank}":
+            raise InputError(f"device '{self.device}' does not match this process's cuda:{ranks.local_rank}")
+        if not on_cuda and self.device != "cpu":
+            raise InputError(f"device '{self.device}': several processes run on cuda:<local_rank> or the cpu")
         init_process_group(self.device, ranks)
         if on_cuda:
             import torch
