@@ -18,7 +18,7 @@ from corl_warp.train.config import PolicyConfig, PoseEnvConfig, PPOConfig, Train
 from corl_warp.train.runner import train
 
 TINY = dict(env=PoseEnvConfig(num_envs=16, seed=3), ppo=PPOConfig(num_steps_per_env=8, num_mini_batches=2),
-            policy=PolicyConfig(hidden_dims=(16, 16)))
+            policy=PolicyConfig(hidden_dims=(16, 16), obs_normalization=True, final_std=0.5, std_anneal_start=0.0))
 
 
 def tiny_config(out: str, iterations: int, **kw) -> TrainConfig:

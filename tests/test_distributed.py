@@ -53,7 +53,8 @@ def test_two_processes_keep_one_policy_and_rank_0_alone_writes(tmp_path):
     for it in range(3):
         a, b = np.load(dumps / f"rank0_it{it}.npy"), np.load(dumps / f"rank1_it{it}.npy")
         ia, ib = (json.loads((dumps / f"rank{r}_it{it}.json").read_text()) for r in (0, 1))
-        np.testing.assert_array_equal(a, b)  # the same policy in both processes after every update
+        # the same policy (weights, action std, observation normaliser) in both processes after every update
+        np.testing.assert_array_equal(a, b)
         assert ia["obs_sum"] != ib["obs_sum"]  # ... trained on different worlds (rank-dependent seeds)
         assert ia["learning_rate"] == ib["learning_rate"]
         assert (ia["backend"], ia["device"], ia["world_size"]) == ("gloo", "cpu", 2)
@@ -72,7 +73,8 @@ def test_two_processes_keep_one_policy_and_rank_0_alone_writes(tmp_path):
     # the multi-process checkpoint resumed on two processes, through the --nproc launcher
     out2 = tmp_path / "two_resumed"
     p = _run(["-m", "corl_warp.cli", "--device", "cpu", "train", "--nproc", "2", "--envs", "16", "--hidden", "16", "16",
-              "--steps-per-env", "8", "--seed", "3", "--iterations", "1", "--save-interval", "2", "--no-export",
+              "--obs-normalization", "--final-std", "0.5", "--std-anneal-start", "0", "--steps-per-env", "8",
+              "--seed", "3", "--iterations", "1", "--save-interval", "2", "--no-export",
               "--resume", str(out / "model_2.pt"), "--out", str(out2), "--set", "ppo.num_mini_batches=2"])
     assert "torch.distributed.run" in p.stdout and "--nproc-per-node 2" in p.stdout
     assert p.stdout.count("it 4/4 ") == 1  # one line per iteration: rank 0 alone prints

@@ -299,7 +299,8 @@ def train(cfg: TrainConfig, model=None, print_fn=print, on_iteration=None) -> Tr
                  f"reward {cfg.env.reward}, {cfg.iterations} iterations x {cfg.ppo.num_steps_per_env} steps -> {out}")
         try:
             try:
-                runner.learn(num_learning_iterations=int(cfg.iterations), init_at_random_ep_len=True)
+                with _rank_output(main, closing):  # rsl-rl's own prints (its parameter sync) from rank 0 only
+                    runner.learn(num_learning_iterations=int(cfg.iterations), init_at_random_ep_len=True)
             except StopTraining:
                 if main:
                     runner.save(str(_checkpoint_path(runner, out)))
@@ -330,6 +331,13 @@ def _close_group_made_here(existed_before: bool) -> None:
 
     if not existed_before and _group_exists():
         dist.destroy_process_group()
+
+
+def _rank_output(main: bool, closing: contextlib.ExitStack):
+    """Standard output as it is on rank 0; discarded on the other ranks."""
+    if main:
+        return contextlib.nullcontext()
+    return contextlib.redirect_stdout(closing.enter_context(open(os.devnull, "w")))
 
 
 def _silent(*args, **kwargs) -> None:
