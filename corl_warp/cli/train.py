@@ -121,6 +121,7 @@ def run(args) -> int:
 
     from ..io.outputs import check_outputs
     from ..train.config import DRAG_MODELS
+    from ..train.distributed import ranks_from_env
     from ..train.runner import train
 
     if args.threads:
@@ -136,8 +137,6 @@ def run(args) -> int:
     if args.nproc is not None and args.nproc > 1:
         return _launch(args.nproc, cfg, args.threads)
     result = train(cfg)
-    from ..train.distributed import ranks_from_env
-
     if not ranks_from_env().main:
         return 130 if result.interrupted else 0
     if result.history:

@@ -370,13 +370,13 @@ def run_study(settings: StudySettings, say=print) -> dict:
     out = Path(settings.out)
     out.mkdir(parents=True, exist_ok=True)
     recipe = _recipe(settings, device)
-    gpus = _spread_gpus(settings, device)
+    gpus = _spread_gpus(settings, device) if jobs > 1 else 1
     atomic_write_text(out / "study.json", json.dumps({"settings": asdict(replace(settings, recipe=recipe)),
                                                       "device": device, "jobs": jobs, "gpus": gpus},
                                                      indent=1, default=str) + "\n")
     t0 = time.time()
     cells = study_cells(settings)
-    where = f"{gpus} GPUs (cell k on cuda:k mod {gpus})" if gpus > 1 and jobs > 1 else device
+    where = f"{gpus} GPUs (cell k on cuda:k mod {gpus})" if gpus > 1 else device
     say(f"study: {len(cells)} cells{' (quick)' if settings.quick else ''} on {where}, {jobs} at a time "
         f"-> {out}")
     results = run_cells(cells, settings, jobs, say)
