@@ -26,8 +26,11 @@ from _dist_worker import tiny_config  # noqa: E402
 
 
 def _env() -> dict:
-    return dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1",
-                PYTHONPATH=os.pathsep.join([str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    env = dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1",
+               PYTHONPATH=os.pathsep.join([str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    if sys.platform.startswith("linux"):  # gloo on the loopback: a CI container's host name may not route
+        env.setdefault("GLOO_SOCKET_IFNAME", "lo")
+    return env
 
 
 def _run(args: list[str], timeout: float = 300) -> subprocess.CompletedProcess:
