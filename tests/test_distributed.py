@@ -117,6 +117,19 @@ def test_nproc_is_checked_against_the_gpus():
         check_nproc(0, "cpu", 0)
 
 
+def test_nproc_refuses_bad_inputs_before_starting_processes(tmp_path, capsys):
+    from corl_warp.cli import main
+
+    rc = main(["--device", "cpu", "train", "--nproc", "2", "--resume", str(tmp_path / "nope.pt"),
+               "--out", str(tmp_path / "run")])
+    out, err = capsys.readouterr()
+    assert rc == 1 and "nope.pt" in err and "launching" not in out
+    rc = main(["--device", "cpu", "train", "--nproc", "2", "--model", str(tmp_path / "missing.toml"),
+               "--out", str(tmp_path / "run")])
+    out, err = capsys.readouterr()
+    assert rc == 1 and "missing.toml" in err and "launching" not in out
+
+
 def test_nproc_passes_every_setting_on():
     from corl_warp.cli import build_parser
     from corl_warp.cli.train import config_from_args, launch_argv

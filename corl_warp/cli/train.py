@@ -167,7 +167,7 @@ def _launch(nproc: int, cfg, threads: int | None) -> int:
 
     from ..errors import InputError
     from ..train.distributed import check_nproc, ranks_from_env, torchrun_command
-    from ..train.runner import resolve_device
+    from ..train.runner import read_checkpoint, resolve_device, resolve_model
 
     if ranks_from_env().distributed:
         raise InputError("--nproc inside a torchrun process: start either torchrun or --nproc, not both")
@@ -176,6 +176,9 @@ def _launch(nproc: int, cfg, threads: int | None) -> int:
                          f"not {cfg.device}")
     device = resolve_device(cfg.device)
     check_nproc(nproc, device, torch.cuda.device_count() if device.startswith("cuda") else 0)
+    if cfg.resume:  # the inputs fail here, once, before any process starts
+        read_checkpoint(cfg.resume)
+    resolve_model(cfg.drag, cfg.model)
     cmd = torchrun_command(nproc, launch_argv(cfg, "cuda" if device.startswith("cuda") else "cpu", threads))
     print(f"launching {nproc} processes: {shlex.join(cmd)}", flush=True)
     proc = subprocess.Popen(cmd)
