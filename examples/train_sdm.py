@@ -1,6 +1,6 @@
 """Train the pose controller on the SDM model on the CPU in minutes, then evaluate it.
 
-    python examples/train_sdm.py [--out runs/train_sdm] [--iterations 1200] [--envs 1024] [--seed 0]
+    python examples/train_sdm.py [--out runs/train_sdm] [--iterations 700] [--envs 1024] [--seed 0]
 
 The project's main job on a CPU-only machine: PPO (rsl-rl) on the SDM model
 (``assets/models/sdm.toml``: buoyancy + the surrogate drag model ``assets/data/reference_sdm.pt``),
@@ -36,7 +36,9 @@ what the paper leaves open for a small CPU budget (1024 worlds instead of 10,000
   and quadratic thrust curve make a noisy policy behave differently from its mean);
 - an unclipped value loss (with per-step rewards of order 1 and gamma = 0.99 the value targets
   are ~100; PPO's clipped value loss moves them only 0.2 per iteration);
-- ``--iterations`` PPO iterations of 24 steps per world.
+- a KL target of 0.02 for the adaptive learning rate (rsl-rl's default is 0.01; the paper gives
+  no value), with which 700 iterations do what 1200 did at 0.01 (docs/performance.md);
+- ``--iterations`` PPO iterations of 24 steps per world (700).
 
 The run is deterministic for a seed on one machine (torch single-threaded, Warp's seeded streams).
 """
@@ -62,10 +64,10 @@ def main_job_config() -> TrainConfig:
     paper's PPO and balanced reward) with these changes."""
     d = TrainConfig()
     return replace(
-        d, iterations=1200,
+        d, iterations=700,
         env=replace(d.env, num_envs=1024, reward_overrides="lambda_pw=1.0,pw_scale=3.0,lambda_pf=0.5,pf_scale=0.2"),
         policy=replace(d.policy, obs_normalization=True, init_std=0.5, final_std=0.05),
-        ppo=replace(d.ppo, entropy_coef=0.005, use_clipped_value_loss=False))
+        ppo=replace(d.ppo, entropy_coef=0.005, use_clipped_value_loss=False, desired_kl=0.02))
 
 
 def sdm_model(path: Path, device: str):

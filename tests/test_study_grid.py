@@ -84,12 +84,12 @@ def test_train_config_of_a_cell():
     assert tank.env.reward_overrides == SHAPING and tank.env.reward_scale == pytest.approx(1.0)
     assert (tank.env.dr_volume_frac, tank.env.dr_cob_radius) == (0.01, 0.01)
     assert (tank.policy.std_anneal_start, tank.policy.std_anneal_end) == (0.5, 1.0)  # the main job's schedule
-    assert tank.iterations == 1200 and tank.ppo.desired_kl == 0.01 and tank.save_interval == 50
+    assert tank.iterations == 700 and tank.ppo.desired_kl == 0.02 and tank.save_interval == 50
     # validated: from 75% of the plan on, every 50 iterations on a grid through the plan's last one, and the
     # last one allowed
     its = [it for it in range(CPU_RECIPE.max_iterations + 100) if CPU_RECIPE.validates(it)]
-    assert its == list(range(949, 1800, 50))
-    assert its[:6] == [949, 999, 1049, 1099, 1149, 1199] and its[-1] == 1799
+    assert its == list(range(549, 1100, 50))
+    assert its[:4] == [549, 599, 649, 699] and its[-1] == 1099
 
 
 # -- the grid ----------------------------------------------------------------------------------------

@@ -280,13 +280,15 @@ def test_main_job_states_only_its_changes_to_the_defaults():
     job, base = mod.main_job_config(), TrainConfig()
     changed = {p for p in config_fields() if get_field(job, p) != get_field(base, p)}
     assert changed == {"iterations", "env.num_envs", "env.reward_overrides", "policy.obs_normalization",
-                       "policy.init_std", "policy.final_std", "ppo.entropy_coef", "ppo.use_clipped_value_loss"}
-    assert (job.iterations, job.env.num_envs, job.policy.final_std) == (1200, 1024, 0.05)
+                       "policy.init_std", "policy.final_std", "ppo.entropy_coef", "ppo.use_clipped_value_loss",
+                       "ppo.desired_kl"}
+    assert (job.iterations, job.env.num_envs, job.policy.final_std, job.ppo.desired_kl) == (700, 1024, 0.05, 0.02)
     # the paper's PPO, as rsl-rl receives it
     alg = ppo_train_cfg(job)["algorithm"]
     assert (alg["num_learning_epochs"], alg["num_mini_batches"], alg["schedule"], alg["learning_rate"],
             alg["gamma"]) == (5, 4, "adaptive", 5e-4, 0.99)
-    assert alg["std_cap"] == {"final_std": 0.05, "start": 0.5, "end": 1.0, "updates": 1200}
+    assert alg["std_cap"] == {"final_std": 0.05, "start": 0.5, "end": 1.0, "updates": 700}
+    assert alg["desired_kl"] == 0.02
 
 
 def test_env_config_default_worlds_follow_the_device():

@@ -71,7 +71,7 @@ class Recipe:
     anneal_start: float = 0.5  # [-] fraction of the plan where the action-noise cap starts falling
     anneal_end: float = 1.0  # [-] ... and where it reaches final_std
     final_std: float = 0.05
-    desired_kl: float = 0.01  # KL target of the adaptive learning rate
+    desired_kl: float = 0.02  # KL target of the adaptive learning rate (the main job's)
     validate_from: float = 0.75  # [-] fraction of the plan from which the policy is validated
     eval_episodes: int = 200  # the report's held-out evaluation (own model and plant)
     plateau: Plateau = field(default_factory=Plateau)
@@ -85,9 +85,9 @@ class Recipe:
                                                              and (last_plan - it) % every == 0)
 
 
-# CPU: 1024 worlds and the main job's 1200 iterations (~7.5 min on an idle 2-core machine); a cell that
-# has not plateaued by then trains on to at most 1800.
-CPU_RECIPE = Recipe(envs=1024, iterations=1200, max_iterations=1800, eval_episodes=200)
+# CPU: the main job's 1024 worlds, 700 iterations and KL target of 0.02 (~5 min on an idle 2-core machine);
+# a cell that has not plateaued by then trains on to at most 1100.
+CPU_RECIPE = Recipe(envs=1024, iterations=700, max_iterations=1100, desired_kl=0.02, eval_episodes=200)
 # GPU: the paper's 10,000 worlds; the 700-iteration plan with a KL target of 0.02 reached 90% held-out
 # success at iteration 550 on an H100 (102 s; docs/performance.md)
 GPU_RECIPE = Recipe(envs=10_000, iterations=700, max_iterations=1000, desired_kl=0.02, eval_episodes=500,
