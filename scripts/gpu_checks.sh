@@ -3,7 +3,10 @@
 # under its own time limit; the logs and the benchmarks' JSON are written straight into OUTDIR/run-<time>/
 # (so a call stopped by its time limit, or a machine taken back, still returns what was printed).
 #   usage: scripts/gpu_checks.sh OUTDIR STAGE...
-#   stages: tests[:PYTEST_K] | step | peers | concurrent | sdm | sdm-new (bf16 and held layer 1 only) | profile-sdm | ppo-host | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM[:SDM_MODE[:KEY=VALUE,...]]]]] | weights[:LIMIT_S]
+#   stages: tests[:PYTEST_K] | study:LIMIT_S[:JOBS[:EXTRA]] | step | peers | concurrent | sdm | sdm-new (bf16 and held layer 1 only) | profile-sdm | ppo-host | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM[:SDM_MODE[:KEY=VALUE,...]]]]] | weights[:LIMIT_S]
+#   (train: SEEDS="0 1 2" runs those seeds in turn and reports their median time to 90%)
+#   (study: `corl-warp study` into /tmp/study, resumable across calls on a warm machine, under LIMIT_S;
+#   EXTRA: more study options with ',' for ' ', e.g. --quick,--iterations,30; its report is copied to OUTDIR)
 #   (weights: the reference SDM with the full default recipe, 200 epochs, resumable; the file is
 #   copied to OUTDIR/reference_sdm.pt when done)
 # Stage limits (s): tests 300 (170 cold before the bf16 test: kernel compilation), step 120 + 150, sdm 400 (each
@@ -29,6 +32,15 @@ for stage in "$@"; do
     tests|tests:*) k=${stage#tests}; k=${k#:}
             timeout 300 "$PY" -m pytest -q -s -rs tests/gpu -p no:cacheprovider ${k:+-k "$k"} 2>&1 \
               | tee -a "$out/gpu_tests.log" ;;
+    study:*) IFS=: read -r _ lim jobs extra <<< "$stage"; t0=$SECONDS
+            mkdir -p /tmp/study
+            # shellcheck disable=SC2086  # extra is a list
+            timeout "${lim:-540}" "$PY" -m corl_warp.cli study --device cuda:0 --jobs "${jobs:-8}" --out /tmp/study \
+              ${extra//,/ } 2>&1 | grep -v "^it " | tee -a "$out/study.log"
+            echo "study stage: $((SECONDS - t0)) s" | tee -a "$out/study.log" "$dest/study_times.txt"
+            mkdir -p "$out/study" && cp /tmp/study/report.* /tmp/study/results.json "$out/study/" 2>/dev/null
+            cp /tmp/study/*.png "$out/study/" 2>/dev/null
+            ls /tmp/study/cells 2>/dev/null | wc -l ;;
     step) timeout 120 "$PY" benchmarks/bench_step.py --device cuda:0 --worlds 1000 10000 100000 1000000 --policy \
             --drag box linear sdm_baked 2>&1 | tee "$out/bench_step.log"
           timeout 150 "$PY" benchmarks/bench_step.py --device cuda:0 --worlds 1000 10000 100000 1000000 --policy \
@@ -59,7 +71,7 @@ for stage in "$@"; do
     train:*) IFS=: read -r _ envs iters every from mode sets <<< "$stage"
             use_new_weights
             timeout 540 "$PY" benchmarks/bench_train.py --device cuda:0 --envs "$envs" --iterations "${iters:-1200}" \
-              --eval-every "${every:-25}" --eval-from "${from:-0}" --sdm-mode "${mode:-baked}" --episodes 1000 ${sets:+--set ${sets//,/ }} \
+              --eval-every "${every:-25}" --eval-from "${from:-0}" --sdm-mode "${mode:-baked}" --episodes 1000 ${SEEDS:+--seeds $SEEDS} ${sets:+--set ${sets//,/ }} \
               2>&1 | awk '/^it /{n++; if (n%50) next} {print; fflush()}' | tee "$out/bench_train_$envs.log" ;;
     weights|weights:*) lim=${stage#weights}; lim=${lim#:}; mkdir -p /tmp/ref; t0=$SECONDS
             timeout "${lim:-540}" "$PY" -m corl_warp.cli --device cuda:0 sdm train --linear corl_warp/assets/data/linear.parquet \
