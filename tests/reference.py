@@ -100,7 +100,7 @@ class SixDofReference:
         self.vc = np.asarray(v_current, dtype=float)
 
     def deriv(self, s):
-        x, q, nu = s[:3], s[3:7], s[7:]
+        q, nu = s[3:7], s[7:]
         R = quat_to_matrix(q)
         v, w = nu[:3], nu[3:]
         vr = v - R.T @ self.vc

@@ -18,8 +18,6 @@ from __future__ import annotations
 import csv
 import hashlib
 import io
-import math
-import os
 import re
 import tempfile
 import tomllib

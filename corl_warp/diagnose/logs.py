@@ -401,7 +401,7 @@ def _baseline_and_where(diag: LogDiagnosis, scorer: Scorer, sigma_nu, sigma_att,
 
 
 def _verdict(diag: LogDiagnosis) -> tuple[str, str]:
-    sel, null, base = diag.selection, diag.null, diag.baseline
+    null, base = diag.null, diag.baseline
     ratio = base["residual_to_noise"]
     null_max = max(null.noise_ratio) if null.noise_ratio else 1.0
     missing = [r for r in diag.ranking if r["significant"] and r["status"] == "missing"]
