@@ -139,24 +139,33 @@ def build_mesh(hull: Hull, spec: MeshSpec, foam: OpenFOAM, cache: str | Path | N
     mesh = load_mesh(final)
     if mesh is not None:
         return mesh
-    cache.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix=f".{key}-", dir=cache))
-    try:
+    def fill(work: Path) -> None:
         info = _build(work, hull, spec, foam, timeout)
-        summary = {"key": key, **info}
-        atomic_write_text(work / _MESH_JSON, json.dumps(summary, indent=1) + "\n")
+        atomic_write_text(work / _MESH_JSON, json.dumps({"key": key, **info}, indent=1) + "\n")
         for p in work.glob("constant/polyMesh/sets"):
             shutil.rmtree(p)
+
+    return _publish(cache, key, fill, "built but unreadable (mesh.json or polyMesh missing)")
+
+
+def _publish(cache: Path, key: str, fill, unreadable: str) -> Mesh:
+    """Fill a fresh folder in ``cache`` with ``fill(work)`` and move it to ``cache/key`` in one step (a
+    mesh another process put there meanwhile is kept); the mesh there, or FoamRunError."""
+    cache.mkdir(parents=True, exist_ok=True)
+    final = cache / key
+    work = Path(tempfile.mkdtemp(prefix=f".{key}-", dir=cache))
+    try:
+        fill(work)
         try:
             os.replace(work, final)
-        except OSError:  # built meanwhile by another process
+        except OSError:  # made meanwhile by another process
             pass
     finally:
         if work.exists():
             shutil.rmtree(work, ignore_errors=True)
     mesh = load_mesh(final)
     if mesh is None:
-        raise FoamRunError(f"mesh {final}: built but unreadable (mesh.json or polyMesh missing)")
+        raise FoamRunError(f"mesh {final}: {unreadable}")
     return mesh
 
 
@@ -167,22 +176,12 @@ def unpack_mesh(archive: bytes, key: str, cache: str | Path) -> Mesh:
     mesh = load_mesh(final)
     if mesh is not None:
         return mesh
-    cache.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix=f".{key}-", dir=cache))
-    try:
+
+    def fill(work: Path) -> None:
         with tarfile.open(fileobj=io.BytesIO(archive), mode="r:gz") as tar:
             tar.extractall(work, filter="data")
-        try:
-            os.replace(work, final)
-        except OSError:
-            pass
-    finally:
-        if work.exists():
-            shutil.rmtree(work, ignore_errors=True)
-    mesh = load_mesh(final)
-    if mesh is None:
-        raise FoamRunError(f"mesh archive for {key}: unpacked into {final} but unreadable")
-    return mesh
+
+    return _publish(cache, key, fill, f"unpacked from the mesh archive of {key} but unreadable")
 
 
 def _build(work: Path, hull: Hull, spec: MeshSpec, foam: OpenFOAM, timeout: float | None) -> dict:

@@ -219,14 +219,7 @@ def _within_noise(diag: LogDiagnosis) -> None:
     null_max = max(diag.null.noise_ratio) if diag.null.noise_ratio else 1.0
     if diag.baseline["residual_to_noise_nominal"] > CLEAN_MARGIN * null_max:
         return
-    for r in diag.ranking:
-        if r["significant"] and r["status"] == "present":
-            r["significant"] = False
-            r["selected_order"] = None
-            r["notes"] = [n.replace("; they look wrong", "") for n in r["notes"]]
-            r["notes"].append(f"a refit removes {r['explained_fraction']:.0%} more of the held-out residual, but the "
-                              f"residual is already at the noise level: optional")
-    _sort_ranking(diag.ranking)
+    _unflag_present(diag, "more of the held-out residual, but the residual is already at the noise level: optional")
 
 
 def _outside_vocabulary(diag: LogDiagnosis) -> None:
@@ -234,13 +227,18 @@ def _outside_vocabulary(diag: LogDiagnosis) -> None:
     it is not flagged: its parameters moved towards the unexplained shape, not to a value the data support."""
     if not diag.unexplained or any(r["significant"] and r["status"] == "missing" for r in diag.ranking):
         return
+    _unflag_present(diag, "of the held-out residual, but a residual outside the vocabulary remains (see "
+                    "unexplained): not claimed")
+
+
+def _unflag_present(diag: LogDiagnosis, why: str) -> None:
+    """Every significant present effect made not significant, with the note 'a refit removes X% <why>'."""
     for r in diag.ranking:
         if r["significant"] and r["status"] == "present":
             r["significant"] = False
             r["selected_order"] = None
             r["notes"] = [n.replace("; they look wrong", "") for n in r["notes"]]
-            r["notes"].append(f"a refit removes {r['explained_fraction']:.0%} of the held-out residual, but a "
-                              f"residual outside the vocabulary remains (see unexplained): not claimed")
+            r["notes"].append(f"a refit removes {r['explained_fraction']:.0%} {why}")
     _sort_ranking(diag.ranking)
 
 
