@@ -1,6 +1,7 @@
 """`corl-warp cfd sample` and `drag-errors`: deterministic, resumable tables; the error table."""
 
 import numpy as np
+import pytest
 import pandas as pd
 
 from corl_warp import model_from_effects
@@ -63,3 +64,23 @@ def test_drag_errors_cli_writes_csv_markdown_png(tmp_path):
     md = (tmp_path / "de" / "drag_errors.md").read_text()
     assert "| box | force N |" in md and "box / hull_drag, force" in md
     assert len(pd.read_csv(tmp_path / "de" / "drag_errors.csv")) == 4
+
+
+def test_rmse_ratio_interval():
+    """Paired bootstrap of RMSE(a) / RMSE(b): exact where the ratio is the same on every row, and equal to
+    a plain loop over resamples (same generator) otherwise; a real difference excludes 1, none does not."""
+    from corl_warp.cfd.drag_errors import rmse_ratio_interval
+
+    rng = np.random.default_rng(3)
+    b = rng.uniform(1.0, 3.0, 200)
+    lo, hi = rmse_ratio_interval(0.5 * b, b)
+    assert lo == pytest.approx(0.5) and hi == pytest.approx(0.5)
+    a = b * rng.uniform(0.4, 0.8, 200)  # clearly lower
+    lo, hi = rmse_ratio_interval(a, b, replicates=500, seed=7)
+    idx = np.random.default_rng(7).integers(0, 200, size=(500, 200))
+    ref = [np.sqrt(np.mean(a[i] ** 2) / np.mean(b[i] ** 2)) for i in idx]
+    assert (lo, hi) == pytest.approx(tuple(np.percentile(ref, [2.5, 97.5])), rel=1e-12)
+    assert hi < 1.0
+    c = b[rng.permutation(200)]  # same distribution, different rows: no real difference
+    lo, hi = rmse_ratio_interval(c, b)
+    assert lo < 1.0 < hi

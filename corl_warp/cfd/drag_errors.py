@@ -5,6 +5,10 @@ and the moment error |M_model - M_table| [N m]. Reported per model and load: RMS
 (sqrt of the mean squared norm) and MAE (mean norm), over all rows and over the lower 75% of
 the speed range, where the speed of a row is |(u, v, w)| [m/s] and the lower 75% are the rows
 with speed <= s_min + 0.75 (s_max - s_min) of the table.
+
+Each ratio of RMSEs to the last model comes with a paired bootstrap 95% interval (rows resampled
+with replacement, the same rows for both models; :func:`rmse_ratio_interval`); a ratio is called
+different from 1 only when its interval excludes 1.
 """
 
 from __future__ import annotations
@@ -19,9 +23,21 @@ from ..io.atomic import atomic_path, atomic_write_text
 from ..io.tables import VELOCITY_COLUMNS, WRENCH_COLUMNS
 from ..model import HydroModel
 
-__all__ = ["DragErrors", "drag_errors", "write_report"]
+__all__ = ["DragErrors", "drag_errors", "write_report", "rmse_ratio_interval"]
 
 LOW_FRACTION = 0.75
+BOOTSTRAP = 2000  # bootstrap replicates of the ratio intervals
+
+
+def rmse_ratio_interval(a: np.ndarray, b: np.ndarray, replicates: int = BOOTSTRAP, seed: int = 0,
+                        level: float = 0.95) -> tuple[float, float]:
+    """Paired bootstrap interval of RMSE(a) / RMSE(b) for per-row errors ``a`` and ``b`` of the same rows."""
+    a2, b2 = np.asarray(a, float) ** 2, np.asarray(b, float) ** 2
+    idx = np.random.default_rng(seed).integers(0, len(a2), size=(replicates, len(a2)))
+    den = b2[idx].mean(axis=1)
+    r = np.sqrt(a2[idx].mean(axis=1) / np.where(den > 0, den, np.nan))
+    lo, hi = np.nanpercentile(r, [50 * (1 - level), 50 * (1 + level)])
+    return float(lo), float(hi)
 
 
 @dataclass
@@ -78,12 +94,18 @@ def markdown(res: DragErrors) -> str:
     names = list(dict.fromkeys(t.model))
     if len(names) > 1:
         base = names[-1]
-        lines += ["", f"Ratios to '{base}' (RMSE, all rows):"]
+        lines += ["", f"Ratios to '{base}' (RMSE, all rows; paired bootstrap 95% interval over the rows):"]
         for n in names[:-1]:
-            for load in ("force N", "moment N m"):
+            for k, load in enumerate(("force N", "moment N m")):
                 a = t[(t.model == n) & (t.load == load)].rmse_all.iloc[0]
                 b = t[(t.model == base) & (t.load == load)].rmse_all.iloc[0]
-                ratio = f"{a / b:.2f}" if b > 0 else "n/a (zero reference error)"
+                if b > 0:
+                    lo, hi = rmse_ratio_interval(res.per_row[n][:, k], res.per_row[base][:, k])
+                    verdict = "not significantly different from 1" if lo <= 1.0 <= hi else (
+                        "significantly lower" if hi < 1.0 else "significantly higher")
+                    ratio = f"{a / b:.2f} [{lo:.2f}, {hi:.2f}], {verdict}"
+                else:
+                    ratio = "n/a (zero reference error)"
                 lines.append(f"- {n} / {base}, {load.split()[0]}: {ratio}")
     for n, c in res.out_of_range.items():
         if c and (c.get("linear") or c.get("angular")):
