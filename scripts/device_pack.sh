@@ -1,15 +1,16 @@
 #!/usr/bin/env bash
 # Pack what the GPU machine lacks (warp, newton, usd-core, rsl-rl and their small dependencies) for
 # the device tool, which carries at most 64 MiB per call *including this repo's tracked tree*
-# (~27 MiB with the embedded data): three chunks of 32 MiB in .devpkgs/s1..s3 (ignored by git).
+# (37.5 MiB with the embedded data): chunks of what is left (about 25 MiB, 4 of them) in .devpkgs/s1..sN
+# (ignored by git).
 #
 #   usage: scripts/device_pack.sh            (needs network access to PyPI)
 #
-# On the device, in three calls straight after one another (the machine is given back 30 s after a
-# call), carrying .devpkgs/s1, then .devpkgs/s2, then .devpkgs/s3:
+# On the device, in N calls straight after one another (the machine is given back 30 s after a
+# call), carrying .devpkgs/s1, then .devpkgs/s2, ... (the last one holds install.sh):
 #   mkdir -p /tmp/stage && cp .devpkgs/s1/* /tmp/stage/
-#   cp .devpkgs/s2/* /tmp/stage/
-#   cp .devpkgs/s3/chunk.* /tmp/stage/ && bash .devpkgs/s3/install.sh && export PYTHONPATH=/tmp/site:$PWD && ...
+#   cp .devpkgs/s2/* /tmp/stage/   (and so on)
+#   cp .devpkgs/sN/chunk.* /tmp/stage/ && bash .devpkgs/sN/install.sh && export PYTHONPATH=/tmp/site:$PWD && ...
 # The device runs Python 3.12 on x86-64 Linux with torch, numpy, scipy, matplotlib, pandas,
 # tensorboard and onnx already installed. Left out: viser and its websockets/msgspec/zstandard (no
 # viewer there), newton's tests and examples, Warp's examples, tests and CPU compiler; added: pyvers
@@ -34,7 +35,11 @@ rm -rf "$work/site/newton/tests" "$work/site/newton/examples"
 find "$work/site" -name __pycache__ -type d -prune -exec rm -rf {} +
 tar -C "$work/site" -cf - . | xz -T2 -9e > "$work/site.tar.xz"
 rm -rf .devpkgs/s1 .devpkgs/s2 .devpkgs/s3 .devpkgs/s4
-(cd "$work" && split -b 32M -d site.tar.xz chunk.)
+# each call carries one chunk beside the tracked tree: chunks as large as the 64 MiB a call allows leaves
+tree=$(git ls-files -z | xargs -0 du -cb | tail -1 | cut -f1)
+chunk=$((64 * 1048576 - tree - 1048576))
+[ "$chunk" -gt 4194304 ] || { echo "the tracked tree ($tree bytes) leaves no room for a chunk" >&2; exit 1; }
+(cd "$work" && split -b "$chunk" -d site.tar.xz chunk.)
 i=0
 for c in "$work"/chunk.*; do i=$((i+1)); mkdir -p ".devpkgs/s$i"; mv "$c" ".devpkgs/s$i/"; done
 cat > ".devpkgs/s$i/install.sh" <<'INNER'
