@@ -35,7 +35,7 @@ rm -rf "$work/site/newton/tests" "$work/site/newton/examples"
 find "$work/site" -name __pycache__ -type d -prune -exec rm -rf {} +
 tar -C "$work/site" -cf - . | xz -T2 -9e > "$work/site.tar.xz"
 rm -rf .devpkgs/s1 .devpkgs/s2 .devpkgs/s3 .devpkgs/s4
-# each call carries one chunk beside the tracked tree: chunks as large as the 64 MiB a call allows leaves
+# each call carries one chunk beside the tracked tree: a chunk takes what the 64 MiB of a call leaves (1 MiB spare)
 tree=$(git ls-files -z | xargs -0 du -cb | tail -1 | cut -f1)
 chunk=$((64 * 1048576 - tree - 1048576))
 [ "$chunk" -gt 4194304 ] || { echo "the tracked tree ($tree bytes) leaves no room for a chunk" >&2; exit 1; }
