@@ -76,8 +76,7 @@ def settings_from_args(args):
         if args.episodes is not None:
             plateau = replace(plateau, episodes=args.episodes)
         planned = args.iterations or base.iterations
-        most = args.max_iterations or (int(round(planned * base.max_iterations / base.iterations))
-                                       if args.iterations else base.max_iterations)
+        most = args.max_iterations or (int(round(1.5 * planned)) if args.iterations else base.max_iterations)
         recipe = replace(base, envs=args.envs or base.envs, iterations=planned, max_iterations=most,
                          eval_episodes=args.episodes or base.eval_episodes, plateau=plateau)
     return StudySettings(out=args.out, quick=args.quick, seeds=args.seeds, device=device, jobs=args.jobs,
