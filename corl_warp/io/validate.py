@@ -41,7 +41,7 @@ from ..errors import InputError
 __all__ = [
     "FLOAT32_MAX", "PARAM_LIMIT", "SPEED_LIMIT", "RATE_LIMIT", "WRENCH_LIMIT", "POSITION_LIMIT", "TIME_LIMIT",
     "MAX_STEPS", "number", "finite_float", "positive_float", "nonneg_float", "fraction", "positive_int",
-    "nonneg_int", "port", "check_magnitude", "check_steps", "distinct_files", "csv_header",
+    "nonneg_int", "port", "check_magnitude", "check_steps", "distinct_files", "csv_header", "file_sha256",
 ]
 
 FLOAT32_MAX = float(np.finfo(np.float32).max)  # about 3.4e38
@@ -149,7 +149,8 @@ def check_steps(duration: float, dt: float, where: str = "duration") -> int:
     return k
 
 
-def _digest(path: Path) -> str:
+def file_sha256(path: Path) -> str:
+    """The SHA-256 of a file's bytes (hex), read in 1 MiB blocks."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):
@@ -168,7 +169,7 @@ def distinct_files(paths, what: str = "file") -> None:
         path = Path(p)
         if not path.is_file():
             continue
-        digest = _digest(path)
+        digest = file_sha256(path)
         for name, other, d in seen:
             same = path.resolve() == other.resolve() or os.path.samefile(path, other)
             if same or d == digest:

@@ -28,6 +28,7 @@ import torch
 from ..errors import InputError
 from ..io.atomic import atomic_path, remove_stale_temps
 from ..io.torchfile import load_tensors
+from ..io.validate import file_sha256
 from ..io.tables import (ANGULAR_VELOCITY_COLUMNS, KIND_ZERO_TOL, LINEAR_VELOCITY_COLUMNS, REQUIRED_COLUMNS,
                          WRENCH_COLUMNS, read_wrench_table, validate_wrench_table)
 from .file import save_sdm
@@ -93,14 +94,6 @@ def checkpoint_path(out: str | os.PathLike) -> Path:
     return Path(str(out) + ".ckpt")
 
 
-def _sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def _load_table(table, label: str) -> tuple[pd.DataFrame, dict]:
     """A table path (hash: SHA-256 of the file) or DataFrame (hash: of its u..Mz float64 values)."""
     if isinstance(table, pd.DataFrame):
@@ -109,7 +102,7 @@ def _load_table(table, label: str) -> tuple[pd.DataFrame, dict]:
         return df, {"sha256": sha, "source": "<DataFrame>", "hash_of": "u..Mz float64 values"}
     path = Path(table)
     df = read_wrench_table(path)
-    return df, {"sha256": _sha256_file(path), "source": path.name, "hash_of": "file bytes"}
+    return df, {"sha256": file_sha256(path), "source": path.name, "hash_of": "file bytes"}
 
 
 def select_rows(df: pd.DataFrame, net: str) -> np.ndarray:
