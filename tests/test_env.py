@@ -219,6 +219,34 @@ def test_randomness_per_world_and_by_seed(model):
     np.testing.assert_array_equal(a.states()[1:], sa[1:])
 
 
+def test_step_seeds_are_counted_on_the_device_and_equal_the_host_formula(model):
+    """The kernels seed each step from a counter in device memory (so a step can be replayed from a CUDA
+    graph): the counter advances once per step and per reset, and the device's seed for a counter is the
+    64-bit splitmix formula computed in Python."""
+    import warp as wp
+
+    from corl_warp.train.env import counter_seed, seed_key, step_seed
+
+    env = make_env(model, n=4, seed=11)
+    assert int(env._seed_counter.numpy()[0]) == 1  # the reset in the constructor
+    for k in range(3):
+        env.step(actions(4, seed=k))
+    env.reset()
+    assert int(env._seed_counter.numpy()[0]) == 5
+
+    @wp.kernel
+    def seeds(key: wp.uint64, counters: wp.array[wp.uint64], out: wp.array[int]):
+        i = wp.tid()
+        out[i] = counter_seed(key, counters[i:i + 1])
+
+    counters = [0, 1, 2, 7, 2 ** 32 + 5, 2 ** 63 + 3, 2 ** 64 - 1]
+    for seed, stream in ((0, 0), (11, 0), (11, 1), (2 ** 40 + 3, 1)):
+        out = wp.zeros(len(counters), dtype=int)
+        wp.launch(seeds, dim=len(counters), inputs=[seed_key(seed, stream), wp.array(counters, dtype=wp.uint64), out])
+        assert out.numpy().tolist() == [step_seed(seed, stream, c) for c in counters]
+        assert all(0 <= v < 2 ** 31 for v in out.numpy().tolist())
+
+
 def test_spawn_and_goal_distribution(model):
     env = make_env(model, n=2000, dr_volume_frac=0.0, dr_cob_radius=0.0)
     s = env.states()

@@ -64,7 +64,7 @@ def build_alg(class_name: str, fused: bool | None = None, seed: int = 0, obs_nor
     cfg = ppo_train_cfg(TrainConfig(ppo=PPOConfig(num_steps_per_env=STEPS, fused_adam=fused),
                                     policy=PolicyConfig(obs_normalization=obs_normalization)))
     if class_name == "PPO":  # rsl-rl's own: without the subclass's two arguments
-        del cfg["algorithm"]["fused_adam"], cfg["algorithm"]["std_cap"]
+        del cfg["algorithm"]["fused_adam"], cfg["algorithm"]["std_cap"], cfg["algorithm"]["cuda_graph"]
     cfg["algorithm"]["class_name"] = class_name
     cfg["multi_gpu"] = None
     env = StubEnv()
@@ -93,8 +93,9 @@ def params(alg):
 
 
 def test_pose_ppo_update_equals_rsl_rl_ppo_update():
-    """PosePPO's update is rsl-rl 6's: bit for bit with the default Adam, and to float32 rounding with
-    torch's fused Adam (the CUDA default, run here with the CPU kernel)."""
+    """PosePPO's device-only update (eager on the CPU; the code its CUDA graph captures) is rsl-rl 6's:
+    parameters bit for bit with the default Adam, and to float32 rounding with torch's fused Adam (the
+    CUDA default, run here with the CPU kernel). The captured update on CUDA: tests/gpu."""
     ref = build_alg("PPO")
     ours = build_alg("corl_warp.train.ppo:PosePPO", fused=False)
     fused = build_alg("corl_warp.train.ppo:PosePPO", fused=True)
@@ -105,7 +106,9 @@ def test_pose_ppo_update_equals_rsl_rl_ppo_update():
             assert torch.equal(a, b)  # the same initial networks
     before = params(ref)
     out_ref, out_ours, out_fused = (rollout_and_update(a) for a in (ref, ours, fused))
-    assert out_ours == out_ref  # (losses, stats), exactly
+    assert out_ours[1] == out_ref[1]  # learning rate and std, exactly
+    for k, v in out_ref[0].items():  # mean losses: summed on the device in float32, rsl-rl's in Python floats
+        assert out_ours[0][k] == pytest.approx(v, rel=1e-6, abs=1e-8), k
     losses_ref, stats_ref = out_ref
     assert set(losses_ref) == {"value", "surrogate", "entropy"}
     assert set(stats_ref) == {"Optimizer/learning_rate", "Model/mean_policy_std"}

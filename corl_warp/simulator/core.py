@@ -6,7 +6,8 @@ launchers read is explicit: Newton's model and states, the per-world hydrodynami
 (:class:`~corl_warp.effects.params.HydroParams`), the thrusters
 (:class:`~corl_warp.effects.params.ThrusterParams`) and the control (:class:`.Control`).
 On CUDA the whole control step (all substeps) is captured once in a CUDA graph and replayed;
-:meth:`Simulator.invalidate_graph` makes the next step capture it again.
+:meth:`Simulator.invalidate_graph` makes the next step capture it again. Stepped while a caller
+captures a graph on the device (a whole training rollout), the step is recorded into that graph.
 After each step a health kernel marks worlds whose state became non-finite or left the
 physical range; :meth:`Simulator.check` turns that into :class:`SimulationDiverged`
 naming the worlds and the step.
@@ -186,7 +187,9 @@ class Simulator:
     def step(self, num_steps: int = 1) -> None:
         """Advance every world by ``num_steps`` control steps of ``dt``."""
         for _ in range(num_steps):
-            if self.use_graph:
+            if self.use_graph and self.device.is_capturing:
+                self._step_body()  # inside a caller's capture (a training iteration's graph): recorded there
+            elif self.use_graph:
                 if self._graph is None:
                     with wp.ScopedCapture(device=self.device) as cap:
                         self._step_body()

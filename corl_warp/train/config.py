@@ -111,6 +111,7 @@ class PPOConfig:
     use_clipped_value_loss: bool = True
     max_grad_norm: float = 1.0
     fused_adam: bool | None = None  # torch's fused Adam (one kernel per step); None: on CUDA only
+    cuda_graph: bool | None = None  # each iteration's rollout and update as two CUDA graphs; None: on CUDA
 
 
 @dataclass
@@ -217,7 +218,7 @@ def ppo_train_cfg(cfg: TrainConfig) -> dict:
             "use_clipped_value_loss": bool(ppo.use_clipped_value_loss), "entropy_coef": float(ppo.entropy_coef),
             "max_grad_norm": float(ppo.max_grad_norm), "optimizer": "adam",
             "normalize_advantage_per_mini_batch": False, "rnd_cfg": None, "symmetry_cfg": None,
-            "fused_adam": ppo.fused_adam, "std_cap": std_cap,
+            "fused_adam": ppo.fused_adam, "cuda_graph": ppo.cuda_graph, "std_cap": std_cap,
         },
         "actor": {
             "class_name": "MLPModel", "hidden_dims": hidden, "activation": str(pol.activation),

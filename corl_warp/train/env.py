@@ -18,7 +18,10 @@ failure when the COM leaves the 10 m ball about the goal, or when the simulator'
 flags the world (non-finite or out-of-range state; counted in ``extras["log"]["Episode/nan_resets"]``;
 its reward is 0). Finished worlds are reset inside the same kernel (per-world randomness from
 ``wp.rand_init(seed, world)`` with a seed that changes every step), together with their
-domain randomisation (:mod:`corl_warp.train.randomization`). All per-step work is Warp kernels.
+domain randomisation (:mod:`corl_warp.train.randomization`). All per-step work is Warp kernels,
+and the step's seed is advanced on the device (:func:`step_seed` of a counter in device memory), so
+that a step can be captured in a CUDA graph and replayed (:mod:`corl_warp.train.collect`). On CUDA the
+kernels run on torch's current stream, in order with torch's work and inside its graph captures.
 """
 
 from __future__ import annotations
@@ -64,8 +67,33 @@ def _splitmix64(x: int) -> int:
 
 
 def step_seed(seed: int, stream: int, counter: int) -> int:
-    """A 31-bit kernel seed for (seed, stream, counter); streams never share seeds in practice."""
-    return _splitmix64(_splitmix64(_splitmix64(seed & _M64) ^ (stream & _M64)) ^ (counter & _M64)) & 0x7FFFFFFF
+    """A 31-bit kernel seed for (seed, stream, counter); streams never share seeds in practice.
+    The kernels compute the same number on the device (:func:`counter_seed`)."""
+    return _splitmix64(seed_key(seed, stream) ^ (counter & _M64)) & 0x7FFFFFFF
+
+
+def seed_key(seed: int, stream: int) -> int:
+    """The 64-bit key of (seed, stream) that :func:`counter_seed` mixes with the step counter."""
+    return _splitmix64(_splitmix64(seed & _M64) ^ (stream & _M64))
+
+
+@wp.func
+def splitmix64(x: wp.uint64) -> wp.uint64:
+    x = x + wp.uint64(0x9E3779B97F4A7C15)
+    x = (x ^ (x >> wp.uint64(30))) * wp.uint64(0xBF58476D1CE4E5B9)
+    x = (x ^ (x >> wp.uint64(27))) * wp.uint64(0x94D049BB133111EB)
+    return x ^ (x >> wp.uint64(31))
+
+
+@wp.func
+def counter_seed(key: wp.uint64, counter: wp.array[wp.uint64]):
+    """``step_seed(seed, stream, counter[0])`` for ``key = seed_key(seed, stream)``, on the device."""
+    return int(splitmix64(key ^ counter[0]) & wp.uint64(0x7FFFFFFF))
+
+
+@wp.kernel
+def advance_counter_kernel(counter: wp.array[wp.uint64]):
+    counter[0] = counter[0] + wp.uint64(1)
 
 
 # -- kernels -------------------------------------------------------------------------------
@@ -119,7 +147,8 @@ def clip_actions_kernel(actions: wp.array2d[float], commands: wp.array2d[float])
 @wp.kernel
 def reset_kernel(
     mask: wp.array[wp.int32],
-    seed: int,
+    key: wp.uint64,
+    counter: wp.array[wp.uint64],
     # Task parameters:
     spawn_radius: float,
     spawn_yaw: float,
@@ -143,7 +172,7 @@ def reset_kernel(
     i = wp.tid()
     if mask[i] == 0:
         return
-    spawn_world(i, seed, spawn_radius, spawn_yaw, spawn_tilt, goal_yaw, dr_vol, dr_cob, has_dr, vol0, cob0,
+    spawn_world(i, counter_seed(key, counter), spawn_radius, spawn_yaw, spawn_tilt, goal_yaw, dr_vol, dr_cob, has_dr, vol0, cob0,
                 state, goal_pos, goal_quat, volume, cob)
     ep_len[i] = 0
     hold[i] = 0
@@ -170,7 +199,8 @@ def post_step_kernel(kind: str):
 
     @wp.kernel(module="unique")
     def kernel(
-        seed: int,
+        key: wp.uint64,
+        counter: wp.array[wp.uint64],
         # Reward and task parameters:
         coeffs: Coeffs,
         dt: float,
@@ -254,8 +284,8 @@ def post_step_kernel(kind: str):
             term_ori[i] = e_ori
             term_effort[i] = eff
             term_success[i] = to and h >= hold_steps  # the one success rule: held to the end
-            spawn_world(i, seed, spawn_radius, spawn_yaw, spawn_tilt, goal_yaw, dr_vol, dr_cob, has_dr, vol0, cob0,
-                        state, goal_pos, goal_quat, volume, cob)
+            spawn_world(i, counter_seed(key, counter), spawn_radius, spawn_yaw, spawn_tilt, goal_yaw, dr_vol, dr_cob,
+                        has_dr, vol0, cob0, state, goal_pos, goal_quat, volume, cob)
             mask[i] = 1
             n = 0
             eff = 0.0
@@ -359,6 +389,9 @@ class AUVPoseEnv(VecEnv):
         device: Warp/torch device ("cpu", "cuda:0"); default Warp's preferred device.
     """
 
+    #: its ``step`` can be recorded in a CUDA graph (device work only, seeds on the device)
+    capturable = True
+
     def __init__(self, model, cfg: PoseEnvConfig | None = None, device=None):
         cfg = cfg or PoseEnvConfig()
         cfg.validate()
@@ -405,6 +438,7 @@ class AUVPoseEnv(VecEnv):
             self._obs = z(n, NUM_OBS)
             self._step_stats = z(len(STEP_STATS))
             self._ep_sums = z(len(EPISODE_SUMS), dtype=wp.float64)
+            self._seed_counter = z(1, dtype=wp.uint64)  # steps seeded so far (advanced on the device)
             self._apply_mass_properties(buoy)
 
         t = wp.to_torch
@@ -417,15 +451,8 @@ class AUVPoseEnv(VecEnv):
         self._step_stats_t = t(self._step_stats)
         self._coeffs = self.reward.warp_coeffs()
         self._post_kernel = post_step_kernel(self.reward.kind)
-        self._counter = 0
-        # Ordering with torch on CUDA: Warp's default stream is a blocking stream, so it is ordered
-        # with torch's legacy default stream (the usual case; graph capture cannot use the null stream).
-        # If torch runs on a stream of its own, launch on that stream instead.
-        self._stream = None
-        if wdev.is_cuda:
-            ts = torch.cuda.current_stream(wdev.alias)
-            if ts.cuda_stream != 0:
-                self._stream = wp.stream_from_torch(ts)
+        self._seed_key = seed_key(cfg.seed, cfg.seed_stream)
+        self._streams: dict[int, wp.Stream] = {}  # torch's CUDA streams as Warp streams, by handle
         self.reset()
 
     # -- setup ---------------------------------------------------------------------------
@@ -461,11 +488,23 @@ class AUVPoseEnv(VecEnv):
                 c.dr_volume_frac, c.dr_cob_radius, self._has_dr, self._vol0, self._cob0]
 
     def _ordered(self):
-        return wp.ScopedStream(self._stream) if self._stream is not None else contextlib.nullcontext()
+        """Warp's launches on torch's current CUDA stream (ordered with torch's work, and recorded when torch
+        captures a graph on it); nothing to do on the CPU."""
+        if not self.device.startswith("cuda"):
+            return contextlib.nullcontext()
+        ts = torch.cuda.current_stream(self.device)
+        if ts.cuda_stream == 0:  # torch's legacy default stream: ordered with Warp's blocking default stream
+            return contextlib.nullcontext()
+        ws = self._streams.get(ts.cuda_stream)
+        if ws is None:
+            ws = self._streams[ts.cuda_stream] = wp.stream_from_torch(ts)
+        # entering waits for Warp's previous stream, except inside a capture (which cannot wait on outside work)
+        return wp.ScopedStream(ws, sync_enter=not torch.cuda.is_current_stream_capturing())
 
-    def _next_seed(self) -> int:
-        self._counter += 1
-        return step_seed(self.config.seed, self.config.seed_stream, self._counter)
+    def _seed_args(self) -> list:
+        """Advance the device's step counter; the kernel arguments that seed this step from it."""
+        wp.launch(advance_counter_kernel, dim=1, device=self.device, inputs=[self._seed_counter])
+        return [self._seed_key, self._seed_counter]
 
     # -- rsl-rl VecEnv -------------------------------------------------------------------
     @property
@@ -493,12 +532,11 @@ class AUVPoseEnv(VecEnv):
                 mask[w.reshape(-1)] = 1
             else:
                 mask[w.astype(np.int64).reshape(-1)] = 1
-        seed = self._next_seed()
         with self._ordered():
             self._mask.assign(mask)
             self.sim.read_states(self._state)
             wp.launch(reset_kernel, dim=self.num_envs, device=self.device,
-                      inputs=[self._mask, seed, *self._task_args()],
+                      inputs=[self._mask, *self._seed_args(), *self._task_args()],
                       outputs=[self._state, self._goal_pos, self._goal_quat, self._volume, self._cob, self._ep_len,
                                self._hold, self._effort])
             self.sim.write_states(self._state, self._mask)
@@ -515,14 +553,13 @@ class AUVPoseEnv(VecEnv):
         if tuple(a.shape) != (n, t):
             raise InputError(f"actions must have shape ({n}, {t}), got {tuple(a.shape)}")
         sim, c = self.sim, self.config
-        seed = self._next_seed()
         with self._ordered():
             wp.launch(clip_actions_kernel, dim=(n, t), device=self.device, inputs=[wp.from_torch(a)],
                       outputs=[sim.control.commands])
             sim.step()
             sim.read_states(self._state)
             wp.launch(self._post_kernel, dim=n, device=self.device,
-                      inputs=[seed, self._coeffs, c.dt, self.max_episode_length, c.fail_radius, c.success_pos,
+                      inputs=[*self._seed_args(), self._coeffs, c.dt, self.max_episode_length, c.fail_radius, c.success_pos,
                               math.radians(c.success_ori_deg), self.hold_steps, *self._task_args(), sim.control.commands,
                               sim.bad_step],
                       outputs=[self._state, self._goal_pos, self._goal_quat, self._volume, self._cob, self._ep_len,

@@ -1,7 +1,16 @@
-"""rsl-rl 6's PPO with the two things the pose task adds: torch's fused Adam and a cap on the action std.
+"""rsl-rl 6's PPO with what the pose task adds: an update that runs on the device alone (one CUDA graph
+on CUDA), torch's fused Adam and a cap on the action std.
 
 :class:`PosePPO` is named in rsl-rl's config as ``"corl_warp.train.ppo:PosePPO"``
-(:func:`~corl_warp.train.config.ppo_train_cfg`); its update is rsl-rl's own, unchanged.
+(:func:`~corl_warp.train.config.ppo_train_cfg`).
+
+- The update is rsl-rl's PPO update (its mini-batch generator, actor and critic calls, clipped
+  surrogate, value loss, entropy bonus, gradient-norm clips and adaptive-KL learning rate), with
+  the learning rate kept in a device tensor and the losses summed on the device, so that nothing in
+  it waits for the host: on CUDA (``cuda_graph``, default on) all epochs and mini-batches of an
+  iteration are captured once in a CUDA graph (rsl-rl's ``CudaGraphCallable``) and replayed; on the
+  CPU the same code runs eagerly and gives rsl-rl's own update (``tests/test_ppo_update.py``).
+  rsl-rl's RND and symmetry extensions and recurrent models use rsl-rl's update as it is.
 
 - ``fused_adam`` (default: on CUDA): the same Adam update rule as torch's fused kernel, one launch
   per optimizer step, where the default steps each parameter tensor from the host (about 0.8 ms per
@@ -19,6 +28,7 @@ import math
 
 import torch
 from rsl_rl.algorithms import PPO
+from rsl_rl.utils import CudaGraphCallable
 
 from ..errors import InputError
 
@@ -40,17 +50,35 @@ class PosePPO(PPO):
             ``optimizer="adam"`` is swapped.
         std_cap: None, or ``{"final_std", "start", "end", "updates"}`` (fractions of ``updates``,
             the number of updates the schedule spans).
+        cuda_graph: capture the update in a CUDA graph (None: on CUDA, where the optimizer can be
+            captured). False on CUDA runs the same update eagerly.
     """
 
     def __init__(self, actor, critic, storage, *, fused_adam: bool | None = None, std_cap: dict | None = None,
-                 **kwargs) -> None:
+                 cuda_graph: bool | None = None, **kwargs) -> None:
         super().__init__(actor, critic, storage, **kwargs)
+        on_cuda = str(self.device).startswith("cuda")
         if fused_adam is None:
-            fused_adam = str(self.device).startswith("cuda")
+            fused_adam = on_cuda
         self.fused_adam = bool(fused_adam) and type(self.optimizer) is torch.optim.Adam
         if self.fused_adam:
             groups = [{k: v for k, v in g.items() if k not in ("fused", "foreach")} for g in self.optimizer.param_groups]
             self.optimizer = torch.optim.Adam(groups, fused=True)
+        # the update of this class (device-only) serves plain feed-forward PPO; the rest is rsl-rl's own
+        self.device_update = not (self.rnd or self.symmetry or self.actor.is_recurrent or self.critic.is_recurrent)
+        capturable = all("capturable" in g for g in self.optimizer.param_groups)
+        if cuda_graph is None:
+            cuda_graph = on_cuda and self.device_update and capturable
+        if cuda_graph and not (on_cuda and self.device_update and capturable):
+            raise InputError("cuda_graph needs a CUDA device, a capturable optimizer (adam, adamw) and "
+                             "feed-forward PPO without RND or symmetry")
+        self.cuda_graph = bool(cuda_graph)
+        # the learning rate of the adaptive schedule, on the device (float64: the same numbers as rsl-rl's float)
+        self._lr = torch.tensor(float(self.learning_rate), dtype=torch.float64, device=self.device)
+        self._lr_opt = None  # the optimizer's tensor learning rate when captured (float32, updated in the graph)
+        self._update_graph = None
+        if self.cuda_graph:
+            self._capturable_optimizer()
         self.num_updates = 0  # updates run by this object (the std cap's clock)
         self._cap = None
         if std_cap:
@@ -68,9 +96,118 @@ class PosePPO(PPO):
         raise InputError("the action-std cap (policy.final_std) needs the actor's GaussianDistribution "
                          "(std_param or log_std_param)")
 
+    # -- the update ----------------------------------------------------------------------------
+    def _capturable_optimizer(self) -> None:
+        """The optimizer's learning rate as a device tensor and its steps counted on the device, so that
+        its step can be captured (as rsl-rl's SAC configures its optimizers for its CUDA graphs)."""
+        self._lr_opt = self._lr.to(torch.float32)
+        for g in self.optimizer.param_groups:
+            g["capturable"] = True
+            g["lr"] = self._lr_opt
+        for state in self.optimizer.state.values():
+            if "step" in state:
+                state["step"] = state["step"].to(self.device)
+
+    def _set_learning_rate(self) -> None:
+        if self._lr_opt is not None:
+            self._lr_opt.copy_(self._lr)  # in the graph
+        else:
+            lr = float(self._lr)  # eager: rsl-rl's float (a host read)
+            for g in self.optimizer.param_groups:
+                g["lr"] = lr
+
+    def _adapt_learning_rate(self, kl_mean: torch.Tensor) -> None:
+        """rsl-rl's adaptive schedule on the device: divide by 1.5 (at least 1e-5) where the KL is above twice
+        its target, multiply by 1.5 (at most 1e-2) where it is below half of it (and positive)."""
+        high = kl_mean > self.desired_kl * 2.0
+        low = (kl_mean < self.desired_kl / 2.0) & (kl_mean > 0.0)
+        lr = self._lr
+        new = torch.where(high, torch.clamp(lr / 1.5, min=1e-5), torch.where(low, torch.clamp(lr * 1.5, max=1e-2), lr))
+        self._lr.copy_(new)
+        self._set_learning_rate()
+
+    def _run_updates(self) -> dict[str, torch.Tensor]:
+        """All epochs and mini-batches of one update, on the device; the summed losses (tensors)."""
+        totals = {key: torch.zeros((), device=self.device) for key in ("value", "surrogate", "entropy")}
+        adaptive = self.desired_kl is not None and self.schedule == "adaptive"
+        for batch in self.storage.mini_batch_generator(self.num_mini_batches, self.num_learning_epochs):
+            if self.normalize_advantage_per_mini_batch and batch.advantages.numel() > 1:
+                with torch.no_grad():
+                    batch.advantages = (batch.advantages - batch.advantages.mean()) / (batch.advantages.std() + 1e-8)
+            with torch.amp.autocast(device_type=torch.device(self.device).type, enabled=self.use_mixed_precision,
+                                    dtype=torch.bfloat16):
+                self.actor(batch.observations, masks=batch.masks, hidden_state=batch.hidden_states[0],
+                           stochastic_output=True)
+                log_prob = self.actor.get_output_log_prob(batch.actions)
+                values = self.critic(batch.observations, masks=batch.masks, hidden_state=batch.hidden_states[1])
+                params = self.actor.output_distribution_params
+                entropy = self.actor.output_entropy
+                if adaptive:
+                    with torch.inference_mode():
+                        kl_mean = torch.mean(self.actor.get_kl_divergence(batch.old_distribution_params, params))
+                        if self.is_multi_gpu:
+                            torch.distributed.all_reduce(kl_mean, op=torch.distributed.ReduceOp.SUM)
+                            kl_mean /= self.gpu_world_size
+                        self._adapt_learning_rate(kl_mean)  # every rank the same, from the same mean
+                ratio = torch.exp(log_prob - batch.old_actions_log_prob.squeeze(-1))
+                adv = batch.advantages.squeeze(-1)
+                surrogate_loss = torch.max(-adv * ratio,
+                                           -adv * torch.clamp(ratio, 1.0 - self.clip_param, 1.0 + self.clip_param)).mean()
+                if self.use_clipped_value_loss:
+                    clipped = batch.values + (values - batch.values).clamp(-self.clip_param, self.clip_param)
+                    value_loss = torch.max((values - batch.returns).pow(2), (clipped - batch.returns).pow(2)).mean()
+                else:
+                    value_loss = (batch.returns - values).pow(2).mean()
+                entropy_loss = -entropy.mean()
+                loss = surrogate_loss + self.value_loss_coef * value_loss + self.entropy_coef * entropy_loss
+            self.optimizer.zero_grad()
+            loss.backward()
+            if self.is_multi_gpu:
+                self.reduce_parameters()
+            torch.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
+            torch.nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
+            self.optimizer.step()
+            for key, v in (("value", value_loss), ("surrogate", surrogate_loss), ("entropy", entropy_loss)):
+                totals[key] = totals[key] + v.detach().float()
+        obs = self.storage.observations.flatten(0, 1)
+        self.actor.update_normalization(obs)
+        self.critic.update_normalization(obs)
+        totals["std"] = self.actor.output_std.mean().detach().float()  # the std this update used
+        return totals
+
+    def _device_update(self) -> tuple[dict[str, float], dict[str, float]]:
+        if self.cuda_graph:
+            if self._update_graph is None:
+                self._update_graph = CudaGraphCallable(self._run_updates, self.device)
+            totals = self._update_graph()
+        else:
+            totals = self._run_updates()
+        keys = list(totals)
+        values = dict(zip(keys, torch.stack([totals[k] for k in keys]).tolist()))  # the one host read
+        n = self.num_learning_epochs * self.num_mini_batches
+        self.learning_rate = float(self._lr)
+        self.storage.clear()
+        losses = {k: values[k] / n for k in ("value", "surrogate", "entropy")}
+        return losses, {"Optimizer/learning_rate": self.learning_rate, "Model/mean_policy_std": values["std"]}
+
+    def compute_returns(self, obs) -> None:
+        """rsl-rl's returns and advantages, the advantages kept in one buffer (the captured update reads it
+        where the captured rollout writes it)."""
+        super().compute_returns(obs)
+        st = self.storage
+        if getattr(self, "_advantages", None) is None or self._advantages.shape != st.advantages.shape:
+            with torch.inference_mode(False):
+                self._advantages = torch.zeros_like(st.advantages)
+        self._advantages.copy_(st.advantages)
+        st.advantages = self._advantages
+
+    def release_cuda_graphs(self) -> None:
+        """Drop the captured update (rsl-rl's runner calls this when a distributed run ends)."""
+        self._update_graph = None
+
     def update(self) -> tuple[dict[str, float], dict[str, float]]:
-        """rsl-rl's PPO update, then the std cap (the stats report the std the update used)."""
-        out = super().update()
+        """The PPO update (see the module docstring), then the std cap (the stats report the std the update used)."""
+        out = self._device_update() if self.device_update else super().update()
         k = self.num_updates
         self.num_updates += 1
         cap = self._cap
@@ -87,6 +224,10 @@ class PosePPO(PPO):
     def save(self) -> dict:
         """rsl-rl's checkpoint dict plus the std cap's clock (plain numbers: loads with weights_only)."""
         saved = super().save()
+        for g in saved["optimizer_state_dict"]["param_groups"]:  # plain numbers: a checkpoint resumes anywhere
+            g["lr"] = float(g["lr"])
+            if "capturable" in g:
+                g["capturable"] = False
         saved["std_cap_clock"] = {"updates": int(self.num_updates),
                                   "from": None if self._cap is None else self._cap["from"]}
         return saved
@@ -103,4 +244,9 @@ class PosePPO(PPO):
         if self.fused_adam:
             for g in self.optimizer.param_groups:
                 g["foreach"], g["fused"] = None, True
+        self._lr.fill_(float(self.optimizer.param_groups[0]["lr"]))
+        self.learning_rate = float(self._lr)
+        self._update_graph = None
+        if self.cuda_graph:
+            self._capturable_optimizer()
         return iteration

@@ -3,7 +3,8 @@
 ``train(TrainConfig(...))`` builds the model (``drag`` box | linear | sdm, or a model file), the
 :class:`~corl_warp.train.env.AUVPoseEnv` and a :class:`PoseRunner`: rsl-rl's ``OnPolicyRunner``
 whose algorithm is :class:`~corl_warp.train.ppo.PosePPO` (named in the config, rsl-rl resolves
-it), whose logger is :class:`~corl_warp.train.logger.IterationLogger` (one line per iteration,
+it), whose rollout is :class:`~corl_warp.train.collect.Rollout` (with PosePPO's update, one CUDA graph
+each per iteration on CUDA), whose logger is :class:`~corl_warp.train.logger.IterationLogger` (one line per iteration,
 per-episode figures in TensorBoard), whose checkpoints are written atomically and whose resume
 loads weights only. The settings are :class:`~corl_warp.train.config.TrainConfig`'s, made into
 rsl-rl's dict by :func:`~corl_warp.train.config.ppo_train_cfg`.
@@ -164,6 +165,54 @@ class PoseRunner(OnPolicyRunner):
             import torch
 
             torch.cuda.set_device(ranks.local_rank)
+
+    def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
+        """rsl-rl's learning loop (random initial episode lengths, parameter broadcast, logging, callbacks,
+        checkpoints every ``save_interval`` and at the end), with each iteration's rollout run by
+        :class:`~corl_warp.train.collect.Rollout`: one CUDA graph on CUDA (with ``alg.cuda_graph`` and an env
+        that declares itself ``capturable``), the same calls eagerly elsewhere."""
+        import torch
+
+        from .collect import Rollout
+
+        env, alg, logger = self.env, self.alg, self.logger
+        if init_at_random_ep_len:
+            env.episode_length_buf = torch.randint_like(env.episode_length_buf, high=int(env.max_episode_length))
+        alg.train_mode()
+        if self.is_distributed:
+            alg.broadcast_parameters()
+        logger.init_logging_writer()
+        capture = bool(getattr(alg, "cuda_graph", False) and getattr(env, "capturable", False))
+        rollout = Rollout(alg, env, self.cfg["num_steps_per_env"], cuda_graph=capture,
+                          check_nonfinite=self.cfg.get("check_for_nan", True))
+        start_it = 0 if self.current_learning_iteration is None else self.current_learning_iteration + 1
+        total_it = start_it + num_learning_iterations
+        try:
+            for it in range(start_it, total_it):
+                start = time.time()
+                rollout.run()
+                rollout.log_steps(logger)
+                stop = time.time()
+                collect_time, start = stop - start, stop
+                loss_dict, stats_dict = alg.update()
+                learn_time = time.time() - start
+                self.current_learning_iteration = it
+                for callback in self.iteration_callbacks:
+                    callback(self, it, loss_dict, stats_dict)
+                logger.log(it=it, start_it=start_it, total_it=total_it, collect_time=collect_time,
+                           learn_time=learn_time, loss_dict=loss_dict, stats_dict=stats_dict)
+                if logger.writer is not None and it % self.cfg["save_interval"] == 0:
+                    self.save(os.path.join(logger.log_dir, f"model_{it}.pt"))
+            if logger.writer is not None and self.current_learning_iteration is not None:
+                self.save(os.path.join(logger.log_dir, f"model_{self.current_learning_iteration}.pt"))
+        except BaseException:
+            logger.abort_logging_writer()
+            raise
+        finally:
+            rollout.close()
+            if hasattr(alg, "release_cuda_graphs"):
+                alg.release_cuda_graphs()
+        logger.stop_logging_writer()
 
     def save(self, path: str, infos: dict | None = None) -> None:
         """rsl-rl's checkpoint, moved into place only when complete."""

@@ -26,6 +26,9 @@ class RenderWrapper(VecEnv):
         every: [env steps] between calls (>= 1).
     """
 
+    #: the render hook runs on the host: a rollout through the wrapper is never captured in a graph
+    capturable = False
+
     def __init__(self, env: VecEnv, render: Callable[[VecEnv], None], every: int = 1) -> None:
         self.env = env
         self.render = render
