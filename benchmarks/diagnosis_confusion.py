@@ -32,7 +32,9 @@ the BlueROV2 Heavy) and every class of truth:
 
 It prints the table (right effects in order %, unexplained raised %, clean clean %) and writes
 benchmarks/results/diagnosis_loop.json. ``--per-class N`` takes the first N cases of each class per
-vehicle (0: all; the gain class then covers every thruster).
+vehicle (0: all; the gain class then covers every thruster). Each finished case is saved at once (atomically)
+in ``diagnosis_loop.partial.json`` beside the output; a rerun with the same arguments skips the cases
+done there (the full run takes hours on one core).
 """
 
 from __future__ import annotations
@@ -113,6 +115,7 @@ def main(argv=None) -> int:
                 run["ratio_velocity"] = a.improvement("velocity_error_norm")
             run["seconds"] = time.time() - t0
             runs.append(run)
+            atomic_write_text(partial, json.dumps({"settings": vars(args), "runs": runs}, indent=1) + "\n")
             print(f"{case:<19} seed {seed} {kind:<9} -> {run['top']:<19} significant {sig} "
                   f"({run['seconds']:.1f} s)", flush=True)
 
@@ -201,6 +204,16 @@ def loop_suite(args) -> int:
     from corl_warp.diagnose import diagnose_logs, diagnose_loop
     from corl_warp.diagnose.synthetic import hidden_effect_case, plant_case
 
+    from corl_warp.io.atomic import atomic_write_text
+
+    out = Path(args.out).with_name("diagnosis_loop.json") if args.out.endswith("diagnosis_confusion.json") \
+        else Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    partial = out.with_name(out.stem + ".partial.json")  # the cases done so far: a rerun skips them
+    done = {}
+    if partial.exists():
+        done = {(r["vehicle"], r["cls"], r["case"], r["seed"]): r for r in json.loads(partial.read_text())["runs"]}
+        print(f"resuming: {len(done)} cases done in {partial}")
     runs = []
     t_start = time.time()
     k = 0
@@ -209,8 +222,13 @@ def loop_suite(args) -> int:
             seed = args.first_seed + k
             k += 1
             kind = KINDS[k % len(KINDS)]
+            key = (vehicle, case["cls"], _case_name(case), seed)
+            if key in done:
+                runs.append(done[key])
+                continue
             t0 = time.time()
-            run = {"vehicle": vehicle, "cls": case["cls"], "hidden": list(case["hidden"]), "seed": seed, "kind": kind}
+            run = {"vehicle": vehicle, "cls": case["cls"], "case": key[2], "hidden": list(case["hidden"]), "seed": seed,
+                   "kind": kind}
             if case["cls"] in ("oov", "clean"):
                 if case.get("plant") == "simulator":
                     nominal, _, trials = hidden_effect_case("none", seed, kind=kind, vehicle=vehicle, device=args.device)
@@ -243,20 +261,24 @@ def loop_suite(args) -> int:
                 run["right"] = bool(right)
             run["seconds"] = time.time() - t0
             runs.append(run)
+            atomic_write_text(partial, json.dumps({"settings": vars(args), "runs": runs}, indent=1) + "\n")
             print(f"{vehicle:<15} {case['cls']:<7} {run['truth']:<52} -> "
                   f"{run.get('added', run.get('significant'))} {run['verdict']}"
                   f"{' unexplained' if run.get('unexplained') else ''}  {'ok' if run['right'] else 'WRONG'} "
                   f"({run['seconds']:.0f} s)", flush=True)
-    lines, summary = loop_table(runs, time.time() - t_start)
+    lines, summary = loop_table(runs, sum(r["seconds"] for r in runs))
     print("\n".join(lines))
-    out = Path(args.out).with_name("diagnosis_loop.json") if args.out.endswith("diagnosis_confusion.json") \
-        else Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     body = {"benchmark": "diagnosis_loop", "platform": platform.platform(), "python": platform.python_version(),
             "warp": wp.__version__, "settings": vars(args), "summary": summary, "runs": runs, "table": "\n".join(lines)}
-    out.write_text(json.dumps(body, indent=2) + "\n")
+    atomic_write_text(out, json.dumps(body, indent=2) + "\n")
+    partial.unlink(missing_ok=True)
     print(f"wrote {out}")
     return 0
+
+
+def _case_name(case: dict) -> str:
+    return "+".join(case["hidden"]) + (f"@{case['thruster']}" if "thruster" in case else "") + \
+        (f":{case['oov']}" if "oov" in case else "") + (f":{case['plant']}" if "plant" in case else "")
 
 
 def loop_table(runs, seconds):

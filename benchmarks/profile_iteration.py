@@ -27,6 +27,8 @@ from corl_warp.assets import SDM_MODEL  # noqa: E402
 PHASES = ((("corl_warp/train/env.py", "step"), "env.step"), (("rsl_rl/algorithms/ppo.py", "act"), "ppo.act"),
           (("rsl_rl/algorithms/ppo.py", "process_env_step"), "ppo.process_env_step"),
           (("rsl_rl/algorithms/ppo.py", "update"), "ppo.update"),
+          (("corl_warp/train/ppo.py", "_run_updates"), "ppo.update"),
+          (("rsl_rl/utils/utils.py", "find_nonfinite"), "nonfinite check"),
           (("rsl_rl/algorithms/ppo.py", "compute_returns"), "ppo.compute_returns"),
           (("rsl_rl/utils/logger.py", "process_env_step"), "logger.process_env_step"),
           (("rsl_rl/utils/logger.py", "log"), "logger.log"))
