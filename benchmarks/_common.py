@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import platform
 import time
 from pathlib import Path
@@ -41,7 +42,19 @@ def environment(device: str) -> dict:
         pass
     if d.is_cuda:
         info["cuda_arch"] = d.arch
+    else:
+        info["cpu_model"], info["cpu_count"] = _cpu_model(), os.cpu_count()
     return info
+
+
+def _cpu_model() -> str:
+    """The CPU's model name and clock as Linux reports them (what makes CPU timings comparable)."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return platform.processor() or "unknown"
+    field = lambda key: next((ln.split(":", 1)[1].strip() for ln in lines if ln.startswith(key)), "?")  # noqa: E731
+    return f"{field('model name')} at {field('cpu MHz')} MHz"
 
 
 def timed(fn, device: str, repeat: int, warmup: int = 2) -> float:

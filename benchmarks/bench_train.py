@@ -62,6 +62,7 @@ def main() -> None:
                     help="auto: the fused MLP on CUDA, the baked grid on the CPU (as the main job)")
     ap.add_argument("--model", default=str(SDM_MODEL))
     ap.add_argument("--out", default=None, help="training folder (default: a temporary one)")
+    ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (the main job's default: 1)")
     ap.add_argument("--set", nargs="*", default=[], metavar="PATH=VALUE",
                     help="override main-job settings (TrainConfig fields, dotted or by a unique name), "
                          "e.g. std_anneal_start=0.3 or ppo.desired_kl=0.02")
@@ -72,6 +73,10 @@ def main() -> None:
 
     wp.config.log_level = wp.LOG_WARNING
     setup_threads(args.device)
+    if not args.device.startswith("cuda") and args.threads != 1:
+        import torch
+
+        torch.set_num_threads(args.threads)
     main_rank = ranks_from_env().main
     say = print if main_rank else (lambda *a, **k: None)
     runs = []
