@@ -91,8 +91,8 @@ class Rollout:
         graph = torch.cuda.CUDAGraph()
         with torch.inference_mode(False):
             graph.register_generator_state(torch.cuda.default_generators[torch.device(self.device).index or 0])
+        ws = wp.stream_from_torch(self._stream)  # Warp's handle of the capture stream, made before the capture
         with torch.cuda.graph(graph, stream=self._stream, capture_error_mode="thread_local"):
-            ws = wp.stream_from_torch(self._stream)
             wp.capture_begin(device=self.device, stream=ws, external=True)
             try:
                 self._collect()
