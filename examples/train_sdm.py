@@ -20,7 +20,7 @@ On the CPU the SDM runs in its ``baked`` mode: each of its two MLPs tabulated on
 grid over its training range and interpolated trilinearly - a faster evaluation of the same SDM
 (``mode = "baked"`` in the written ``model.toml``). On CUDA the fused MLP kernel is used.
 
-The settings (``main_job_config`` below) keep the paper's PPO (5 learning epochs, 4 mini-batches,
+The settings (``corl_warp.train.config.main_job_config``) keep the paper's PPO (5 learning epochs, 4 mini-batches,
 adaptive-KL schedule, initial learning rate 5e-4, gamma 0.99) and its balanced reward, and set
 what the paper leaves open for a small CPU budget (1024 worlds instead of 10,000):
 
@@ -55,19 +55,8 @@ from dataclasses import asdict, replace
 from pathlib import Path
 
 from corl_warp.assets import SDM_MODEL  # buoyancy + the reference SDM, shipped in the package
-from corl_warp.train.config import TrainConfig
+from corl_warp.train.config import main_job_config  # noqa: F401  (benchmarks and tests read it from here too)
 from corl_warp.train.evaluate import EvalConfig
-
-
-def main_job_config() -> TrainConfig:
-    """What the CPU main job trains with (see the module docstring): TrainConfig's defaults (the
-    paper's PPO and balanced reward) with these changes."""
-    d = TrainConfig()
-    return replace(
-        d, iterations=700,
-        env=replace(d.env, num_envs=1024, reward_overrides="lambda_pw=1.0,pw_scale=3.0,lambda_pf=0.5,pf_scale=0.2"),
-        policy=replace(d.policy, obs_normalization=True, init_std=0.5, final_std=0.05),
-        ppo=replace(d.ppo, entropy_coef=0.005, use_clipped_value_loss=False, desired_kl=0.02))
 
 
 def sdm_model(path: Path, device: str):
@@ -80,14 +69,11 @@ def sdm_model(path: Path, device: str):
     except InputError as e:
         raise SystemExit(f"error: {e}\n(the SDM weights come from scripts/make_reference_data.sh or "
                          "`corl-warp sdm train`; --model FILE trains on another model)") from None
-    sdm = model.effect("sdm")
-    note = None
-    if sdm is not None and not device.startswith("cuda") and sdm.values.get("mode") != "baked":
-        values = dict(sdm.to_toml_values(), mode="baked")
-        model = model.with_effect("sdm", **values)
-        grid = int(values.get("grid", 64))
-        note = (f"SDM evaluated in baked mode (each MLP tabulated on a {grid}^3 grid over its training range, "
-                "trilinear): a faster evaluation of the same SDM")
+    from corl_warp.effects.sdm import baked_on_cpu
+
+    model, grid = baked_on_cpu(model, device)
+    note = None if grid is None else (f"SDM evaluated in baked mode (each MLP tabulated on a {grid}^3 grid over its "
+                                      "training range, trilinear): a faster evaluation of the same SDM")
     return model, note
 
 

@@ -29,7 +29,7 @@ from .sdm_baked import baked_grids, count_out_of_range, eval_sdm_baked
 from .sdm_mlp import PRECISIONS, SDMLaunch, eval_sdm_mlp, make_mlp_tile_kernel, stacked_weights
 from .sdm_torch import torch_layers, torch_mlp
 
-__all__ = ["SDM", "SDMLaunch", "eval_sdm_inputs", "eval_sdm_outputs"]
+__all__ = ["SDM", "SDMLaunch", "eval_sdm_inputs", "eval_sdm_outputs", "baked_on_cpu"]
 
 
 @wp.kernel
@@ -181,3 +181,14 @@ class SDM(Effect):
         """World-evaluations outside the training range so far, per net, since binding."""
         c = self._count.numpy()
         return {"linear": int(c[0]), "angular": int(c[1])}
+
+
+def baked_on_cpu(model, device: str):
+    """``model`` with its ``sdm`` effect in ``baked`` mode where ``device`` is not CUDA (the same SDM, each MLP
+    tabulated on its grid and interpolated: ~200x faster on the CPU), else ``model``; and the grid size when
+    it was switched (None otherwise)."""
+    sdm = model.effect("sdm")
+    if sdm is None or str(device).startswith("cuda") or sdm.values.get("mode") == "baked":
+        return model, None
+    values = dict(sdm.to_toml_values(), mode="baked")
+    return model.with_effect("sdm", **values), int(values.get("grid", 64))

@@ -31,13 +31,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 from ..errors import InputError
+from ..train.config import MAIN_JOB_SHAPING
 
 __all__ = ["Plateau", "Recipe", "CPU_RECIPE", "GPU_RECIPE", "SHAPING", "REFERENCE_MAX_REWARD", "max_reward",
            "reward_overrides", "train_config", "success_tolerances", "training_model", "resolve_study_model",
            "STUDY_MODELS", "DR_NOMINAL", "DR_PAYLOAD", "PAYLOAD_MASS", "check_recipe"]
 
 #: the main job's two extra position Gaussians, on top of the paper's tank sets
-SHAPING = "lambda_pw=1.0,pw_scale=3.0,lambda_pf=0.5,pf_scale=0.2"
+SHAPING = MAIN_JOB_SHAPING
 #: the largest per-step reward of the main job's balanced reward with SHAPING: every reward is scaled to it
 REFERENCE_MAX_REWARD = 3.0
 #: buoyancy randomisation (volume fraction, COB radius [m]): the paper's nominal range and its doubled
@@ -124,23 +125,23 @@ def train_config(model: str, reward: str, seed: int, recipe: Recipe, out: str, d
                  payload_range: bool = False):
     """The TrainConfig of one cell: model file ``model``, reward set ``reward``, ``seed``; the doubled buoyancy
     randomisation with ``payload_range``."""
-    from ..train.config import TrainConfig
+    from ..train.config import main_job_config
     from ..train.rewards import reward_spec
 
     overrides = reward_overrides(reward)
     spec = reward_spec(reward, overrides)
     scale = REFERENCE_MAX_REWARD / max_reward(spec)
     vol, cob = DR_PAYLOAD if payload_range else DR_NOMINAL
-    d = TrainConfig()
+    d = main_job_config()  # its networks, noise, entropy bonus and value loss; the recipe's schedule
     tol = success_tolerances(reward)
     return replace(
         d, model=str(model), iterations=int(recipe.iterations), out=str(out), device=device,
         save_interval=recipe.plateau.validate_every, export=False,  # the cell's policy is the best validated one
         env=replace(d.env, num_envs=int(recipe.envs), reward=reward, reward_overrides=overrides, reward_scale=scale,
                     seed=int(seed), dr_volume_frac=vol, dr_cob_radius=cob, **tol),
-        policy=replace(d.policy, obs_normalization=True, init_std=0.5, final_std=recipe.final_std,
-                       std_anneal_start=recipe.anneal_start, std_anneal_end=recipe.anneal_end),
-        ppo=replace(d.ppo, entropy_coef=0.005, use_clipped_value_loss=False, desired_kl=recipe.desired_kl))
+        policy=replace(d.policy, final_std=recipe.final_std, std_anneal_start=recipe.anneal_start,
+                       std_anneal_end=recipe.anneal_end),
+        ppo=replace(d.ppo, desired_kl=recipe.desired_kl))
 
 
 def resolve_study_model(name: str) -> str:
@@ -151,14 +152,11 @@ def resolve_study_model(name: str) -> str:
 def training_model(path: str, device: str):
     """The model in ``path`` (InputError naming the file and line if it does not load); on the CPU an
     ``sdm`` effect is switched to its baked grid (the same SDM, ~200x faster to evaluate)."""
-    from ..model import load_model
     from ..assets import resolve_asset
+    from ..effects.sdm import baked_on_cpu
+    from ..model import load_model
 
-    model = load_model(resolve_asset(resolve_study_model(path)))
-    sdm = model.effect("sdm")
-    if sdm is not None and not str(device).startswith("cuda") and sdm.values.get("mode") != "baked":
-        model = model.with_effect("sdm", **dict(sdm.to_toml_values(), mode="baked"))
-    return model
+    return baked_on_cpu(load_model(resolve_asset(resolve_study_model(path))), device)[0]
 
 
 def check_recipe(recipe: Recipe) -> None:

@@ -6,8 +6,12 @@
 - :mod:`corl_warp.train.env`: :class:`AUVPoseEnv`, the rsl-rl ``VecEnv`` of the pose task.
 - :mod:`corl_warp.train.rewards`: the paper's rewards (Warp functions + numpy references).
 - :mod:`corl_warp.train.randomization`: buoyancy domain randomisation and payloads.
+  ``main_job_config`` is what the main job and the study's cells train with.
 - :mod:`corl_warp.train.runner`: :func:`train`, with :class:`PoseRunner` (rsl-rl's ``OnPolicyRunner``).
-- :mod:`corl_warp.train.ppo`: :class:`PosePPO` (rsl-rl's PPO; fused Adam, action-std cap).
+- :mod:`corl_warp.train.collect`: :class:`~corl_warp.train.collect.Rollout`, an iteration's rollout
+  (one CUDA graph on CUDA).
+- :mod:`corl_warp.train.ppo`: :class:`PosePPO` (rsl-rl's PPO on the device alone, one CUDA graph on
+  CUDA; fused Adam, action-std cap).
 - :mod:`corl_warp.train.logger`: :class:`IterationLogger` (one line per iteration, per-episode figures).
 - :mod:`corl_warp.train.distributed`: several processes under torchrun (ranks, devices, seeds, the
   process group: gloo on the CPU, NCCL on GPUs).
@@ -24,6 +28,7 @@ from .._lazy import lazy_names
 
 _WHERE = {"AUVPoseEnv": "env", "PoseEnvConfig": "config", "PPOConfig": "config", "PolicyConfig": "config",
           "ViewConfig": "config", "TrainConfig": "config", "ppo_train_cfg": "config", "apply_overrides": "config",
+          "main_job_config": "config",
           "TrainResult": "runner", "train": "runner", "PoseRunner": "runner", "PosePPO": "ppo",
           "IterationLogger": "logger", "RenderWrapper": "wrappers", "EvalConfig": "evaluate",
           "evaluate": "evaluate", "load_policy": "policy", "reward_spec": "rewards", "REWARDS": "rewards",

@@ -23,14 +23,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import typing
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from ..errors import InputError
 
 __all__ = ["PoseEnvConfig", "PPOConfig", "PolicyConfig", "ViewConfig", "TrainConfig", "ppo_train_cfg",
            "apply_overrides", "override_items", "config_fields", "get_field", "set_field", "default_num_envs",
-           "DRAG_MODELS", "CUDA_DEFAULT_ENVS", "CPU_DEFAULT_ENVS"]
+           "DRAG_MODELS", "CUDA_DEFAULT_ENVS", "CPU_DEFAULT_ENVS", "MAIN_JOB_SHAPING", "main_job_config"]
 
 DRAG_MODELS = ("box", "linear", "sdm")
 CUDA_DEFAULT_ENVS = 10_000  # parallel worlds when num_envs is not given, on CUDA
@@ -326,3 +326,19 @@ def override_items(cfg, skip: tuple[str, ...] = ()) -> list[str]:
         if path not in skip and value != get_field(defaults, path):
             items.append(f"{path}={_format(value)}")
     return items
+
+
+#: the main job's reward shaping on top of the paper's balanced reward: a wide (3 m) and a fine (0.2 m)
+#: position Gaussian (examples/train_sdm.py says why); the study's tank reward sets use it too
+MAIN_JOB_SHAPING = "lambda_pw=1.0,pw_scale=3.0,lambda_pf=0.5,pf_scale=0.2"
+
+
+def main_job_config() -> TrainConfig:
+    """What the CPU main job (``examples/train_sdm.py``, whose docstring says why) and the study's cells train
+    with: TrainConfig's defaults (the paper's PPO and balanced reward) with these changes."""
+    d = TrainConfig()
+    return replace(
+        d, iterations=700,
+        env=replace(d.env, num_envs=1024, reward_overrides=MAIN_JOB_SHAPING),
+        policy=replace(d.policy, obs_normalization=True, init_std=0.5, final_std=0.05),
+        ppo=replace(d.ppo, entropy_coef=0.005, use_clipped_value_loss=False, desired_kl=0.02))
