@@ -368,3 +368,52 @@ def test_std_cap_clock_is_kept_in_the_checkpoint(tmp_path):
     other.learn(num_learning_iterations=1)
     std = float(other.alg.get_policy().distribution.std_param.detach().max())
     assert std <= std_cap_bound(3, 0, 5, start, 0.1) + 1e-6  # the 4th update's bound of the 6-update schedule
+
+
+def _manual_rollout(alg, env):
+    """rsl-rl's runner loop, written out: act, step, process_env_step per step, then the returns."""
+    obs = env.get_observations()
+    with torch.inference_mode():
+        for _ in range(STEPS):
+            actions = alg.act(obs)
+            obs, rew, dones, extras = env.step(actions)
+            alg.process_env_step(obs, rew, dones, extras)
+        alg.compute_returns(obs)
+
+
+def test_rollout_fills_the_storage_as_rsl_rls_loop_does():
+    """The trainer's Rollout (run eagerly here; the code a CUDA graph records) against rsl-rl's loop."""
+    from corl_warp.train.collect import Rollout
+
+    ref, ours = build_alg("corl_warp.train.ppo:PosePPO"), build_alg("corl_warp.train.ppo:PosePPO")
+    torch.manual_seed(5)
+    _manual_rollout(ref, StubEnv(seed=3))
+    torch.manual_seed(5)
+    rollout = Rollout(ours, StubEnv(seed=3), STEPS)
+    assert not rollout.cuda_graph  # the CPU
+    rollout.run()
+    for name in ("actions", "rewards", "dones", "values", "actions_log_prob", "returns", "advantages"):
+        assert torch.equal(getattr(ours.storage, name), getattr(ref.storage, name)), name
+    assert torch.equal(ours.storage.observations["policy"], ref.storage.observations["policy"])
+    assert len(rollout._steps) == STEPS
+
+
+def test_rollout_whose_capture_fails_says_why_and_runs_eagerly():
+    from corl_warp.train.collect import Rollout
+
+    alg = build_alg("corl_warp.train.ppo:PosePPO")
+    rollout = Rollout(alg, StubEnv(seed=3), STEPS, warmup=0)
+    rollout.cuda_graph = True  # as on CUDA; the capture then fails
+
+    def fail():
+        alg.storage.step = 3  # a capture pass that got part way
+        raise RuntimeError("operation not permitted when stream is capturing")
+
+    rollout._capture = fail
+    with pytest.warns(RuntimeWarning, match="could not be captured.*not permitted.*run eagerly"):
+        rollout.run()
+    assert not rollout.cuda_graph and "RuntimeError" in rollout.failure
+    assert alg.storage.step == STEPS  # this iteration's rollout, run eagerly from the start
+    assert torch.isfinite(alg.storage.returns).all() and alg.storage.returns.abs().sum() > 0
+    alg.update()
+    rollout.run()  # later iterations: eager, no warning

@@ -13,10 +13,13 @@ On CUDA the first ``warmup`` rollouts run eagerly on a side stream (lazy allocat
 the storage's first writes), the next one is captured and every later one replays the graph: one
 launch for the whole rollout instead of thousands. The graph reads the networks' parameters and the
 environment's buffers where they are, so it stays valid across updates and checkpoint loads (which
-copy in place) for the life of the runner.
+copy in place) for the life of the runner. If the capture fails, a warning says why and the run goes
+on with the same rollout run eagerly.
 """
 
 from __future__ import annotations
+
+import warnings
 
 import torch
 import warp as wp
@@ -50,6 +53,7 @@ class Rollout:
         self._stream = torch.cuda.Stream(device=self.device) if self.cuda_graph else None
         self._steps: list[tuple] = []  # per step: (rewards, dones, {log key: value}), buffers of the last rollout
         self._nonfinite: dict[str, torch.Tensor] = {}
+        self.failure: str | None = None  # why the capture failed, if it did (the rollouts then run eagerly)
 
     # -- the rollout --------------------------------------------------------------------------
     def _collect(self) -> None:
@@ -80,11 +84,25 @@ class Rollout:
                     self._collect()
                 torch.cuda.current_stream(self.device).wait_stream(self._stream)
             elif self.graph is None:
-                self._capture()
-                self.graph.replay()
+                try:
+                    self._capture()
+                except Exception as e:  # noqa: BLE001 - whatever stops the capture, the rollout still runs
+                    self._capture_failed(e)
+                    self._collect()
+                else:
+                    self.graph.replay()
             else:
                 self.graph.replay()
         raise_if_nonfinite(self._nonfinite)
+
+    def _capture_failed(self, error: Exception) -> None:
+        """Say why the capture failed and run this and every later rollout of the run eagerly (the capture
+        pass executed nothing; only the storage's write position moved)."""
+        self.failure = f"{type(error).__name__}: {str(error).strip().splitlines()[0] if str(error).strip() else ''}"
+        warnings.warn(f"the rollout could not be captured in a CUDA graph ({self.failure[:300]}); "
+                      "training goes on with the same rollout run eagerly", RuntimeWarning, stacklevel=3)
+        self.cuda_graph, self.graph = False, None
+        self.alg.storage.clear()
 
     def _capture(self) -> None:
         torch.cuda.synchronize(self.device)

@@ -25,6 +25,7 @@ on CUDA), torch's fused Adam and a cap on the action std.
 from __future__ import annotations
 
 import math
+import warnings
 
 import torch
 from rsl_rl.algorithms import PPO
@@ -176,11 +177,22 @@ class PosePPO(PPO):
         return totals
 
     def _device_update(self) -> tuple[dict[str, float], dict[str, float]]:
+        totals = None
         if self.cuda_graph:
             if self._update_graph is None:
                 self._update_graph = CudaGraphCallable(self._run_updates, self.device)
-            totals = self._update_graph()
-        else:
+            try:
+                totals = self._update_graph()
+            except Exception as e:  # noqa: BLE001
+                if self._update_graph.graph is None:  # an eager warm-up call failed: a real error
+                    raise
+                # the capture failed (it executed nothing): this and every later update run eagerly
+                first = str(e).strip().splitlines()[0] if str(e).strip() else ""
+                warnings.warn(f"the PPO update could not be captured in a CUDA graph ({type(e).__name__}: "
+                              f"{first[:300]}); training goes on with the same update run eagerly",
+                              RuntimeWarning, stacklevel=2)
+                self.cuda_graph, self._update_graph = False, None
+        if totals is None:
             totals = self._run_updates()
         keys = list(totals)
         values = dict(zip(keys, torch.stack([totals[k] for k in keys]).tolist()))  # the one host read
