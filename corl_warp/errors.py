@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
-__all__ = ["CorlWarpError", "InputError", "SimulationDiverged"]
+__all__ = ["CorlWarpError", "InputError", "SimulationDiverged", "first_line"]
+
+
+def first_line(error: BaseException) -> str:
+    """The first line of an exception's message (its type's name when the message is empty): what a one-line
+    error or warning quotes of a library's exception."""
+    text = str(error).strip()
+    return text.splitlines()[0] if text else type(error).__name__
 
 
 class CorlWarpError(Exception):

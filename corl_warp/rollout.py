@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from .errors import InputError
+from .errors import InputError, first_line
 from .model import HydroModel
 from .simulator import Simulator, identity_states
 
@@ -73,8 +73,7 @@ def read_commands(path, num_thrusters: int) -> tuple[np.ndarray, np.ndarray]:
     except InputError:
         raise
     except Exception as e:  # parser and decoding errors: at the boundary, with the file
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise InputError(f"{path}: cannot be read as a command table ({first})") from None
+        raise InputError(f"{path}: cannot be read as a command table ({first_line(e)})") from None
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:  # (pandas would rename the second 't' to 't.1')
         raise InputError(f"{path}: column(s) {', '.join(repr(d) for d in dup)} appear more than once in the header")

@@ -73,10 +73,8 @@ def build_alg(class_name: str, fused: bool | None = None, seed: int = 0, obs_nor
         return PPO.construct_algorithm(env.get_observations(), env, cfg, "cpu")
 
 
-def rollout_and_update(alg, seed: int = 1):
-    """A fixed batch (observations, rewards, dones, time-outs from one seed), then one PPO update."""
-    env = StubEnv(seed=seed)
-    torch.manual_seed(seed + 1)  # action sampling
+def _manual_rollout(alg, env):
+    """rsl-rl's runner loop, written out: act, step, process_env_step per step, then the returns."""
     obs = env.get_observations()
     with torch.inference_mode():
         for _ in range(STEPS):
@@ -84,6 +82,12 @@ def rollout_and_update(alg, seed: int = 1):
             obs, rew, dones, extras = env.step(actions)
             alg.process_env_step(obs, rew, dones, extras)
         alg.compute_returns(obs)
+
+
+def rollout_and_update(alg, seed: int = 1):
+    """A fixed batch (observations, rewards, dones, time-outs from one seed), then one PPO update."""
+    torch.manual_seed(seed + 1)  # action sampling
+    _manual_rollout(alg, StubEnv(seed=seed))
     torch.manual_seed(seed + 2)  # mini-batch permutation
     return alg.update()
 
@@ -368,17 +372,6 @@ def test_std_cap_clock_is_kept_in_the_checkpoint(tmp_path):
     other.learn(num_learning_iterations=1)
     std = float(other.alg.get_policy().distribution.std_param.detach().max())
     assert std <= std_cap_bound(3, 0, 5, start, 0.1) + 1e-6  # the 4th update's bound of the 6-update schedule
-
-
-def _manual_rollout(alg, env):
-    """rsl-rl's runner loop, written out: act, step, process_env_step per step, then the returns."""
-    obs = env.get_observations()
-    with torch.inference_mode():
-        for _ in range(STEPS):
-            actions = alg.act(obs)
-            obs, rew, dones, extras = env.step(actions)
-            alg.process_env_step(obs, rew, dones, extras)
-        alg.compute_returns(obs)
 
 
 def test_rollout_fills_the_storage_as_rsl_rls_loop_does():

@@ -25,6 +25,8 @@ import torch
 import warp as wp
 from rsl_rl.utils import find_nonfinite, raise_if_nonfinite
 
+from ..errors import first_line
+
 __all__ = ["Rollout"]
 
 
@@ -98,7 +100,7 @@ class Rollout:
     def _capture_failed(self, error: Exception) -> None:
         """Say why the capture failed and run this and every later rollout of the run eagerly (the capture
         pass executed nothing; only the storage's write position moved)."""
-        self.failure = f"{type(error).__name__}: {str(error).strip().splitlines()[0] if str(error).strip() else ''}"
+        self.failure = f"{type(error).__name__}: {first_line(error)}"
         warnings.warn(f"the rollout could not be captured in a CUDA graph ({self.failure[:300]}); "
                       "training goes on with the same rollout run eagerly", RuntimeWarning, stacklevel=3)
         self.cuda_graph, self.graph = False, None

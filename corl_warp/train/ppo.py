@@ -9,7 +9,7 @@ on CUDA), torch's fused Adam and a cap on the action std.
   the learning rate kept in a device tensor and the losses summed on the device, so that nothing in
   it waits for the host: on CUDA (``cuda_graph``, default on) all epochs and mini-batches of an
   iteration are captured once in a CUDA graph (rsl-rl's ``CudaGraphCallable``) and replayed; on the
-  CPU the same code runs eagerly and gives rsl-rl's own update (``tests/test_ppo_update.py``).
+  CPU the same code runs eagerly and gives rsl-rl's own update (``tests/test_train_rsl_rl.py``).
   rsl-rl's RND and symmetry extensions and recurrent models use rsl-rl's update as it is.
 
 - ``fused_adam`` (default: on CUDA): the same Adam update rule as torch's fused kernel, one launch
@@ -31,7 +31,7 @@ import torch
 from rsl_rl.algorithms import PPO
 from rsl_rl.utils import CudaGraphCallable
 
-from ..errors import InputError
+from ..errors import InputError, first_line
 
 __all__ = ["PosePPO", "std_cap_bound"]
 
@@ -78,6 +78,7 @@ class PosePPO(PPO):
         self._lr = torch.tensor(float(self.learning_rate), dtype=torch.float64, device=self.device)
         self._lr_opt = None  # the optimizer's tensor learning rate when captured (float32, updated in the graph)
         self._update_graph = None
+        self._advantages = None  # the advantages' buffer (compute_returns)
         if self.cuda_graph:
             self._capturable_optimizer()
         self.num_updates = 0  # updates run by this object (the std cap's clock)
@@ -187,17 +188,17 @@ class PosePPO(PPO):
                 if self._update_graph.graph is None:  # an eager warm-up call failed: a real error
                     raise
                 # the capture failed (it executed nothing): this and every later update run eagerly
-                first = str(e).strip().splitlines()[0] if str(e).strip() else ""
                 warnings.warn(f"the PPO update could not be captured in a CUDA graph ({type(e).__name__}: "
-                              f"{first[:300]}); training goes on with the same update run eagerly",
+                              f"{first_line(e)[:300]}); training goes on with the same update run eagerly",
                               RuntimeWarning, stacklevel=2)
                 self.cuda_graph, self._update_graph = False, None
         if totals is None:
             totals = self._run_updates()
         keys = list(totals)
-        values = dict(zip(keys, torch.stack([totals[k] for k in keys]).tolist()))  # the one host read
+        read = torch.stack([*(totals[k].double() for k in keys), self._lr]).tolist()  # the one host read
+        values = dict(zip(keys, read))
         n = self.num_learning_epochs * self.num_mini_batches
-        self.learning_rate = float(self._lr)
+        self.learning_rate = read[-1]
         self.storage.clear()
         losses = {k: values[k] / n for k in ("value", "surrogate", "entropy")}
         return losses, {"Optimizer/learning_rate": self.learning_rate, "Model/mean_policy_std": values["std"]}
@@ -207,14 +208,14 @@ class PosePPO(PPO):
         where the captured rollout writes it)."""
         super().compute_returns(obs)
         st = self.storage
-        if getattr(self, "_advantages", None) is None or self._advantages.shape != st.advantages.shape:
+        if self._advantages is None or self._advantages.shape != st.advantages.shape:
             with torch.inference_mode(False):
                 self._advantages = torch.zeros_like(st.advantages)
         self._advantages.copy_(st.advantages)
         st.advantages = self._advantages
 
     def release_cuda_graphs(self) -> None:
-        """Drop the captured update (rsl-rl's runner calls this when a distributed run ends)."""
+        """Drop the captured update (the runner calls this when a run ends)."""
         self._update_graph = None
 
     def update(self) -> tuple[dict[str, float], dict[str, float]]:

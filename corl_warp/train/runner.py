@@ -38,7 +38,7 @@ import numpy as np
 from rsl_rl.runners import OnPolicyRunner
 
 from ..assets import LINEAR_SYSID_MODEL, SDM_MODEL, resolve_asset  # the drag models' files, shipped in the package
-from ..errors import InputError
+from ..errors import InputError, first_line
 from ..io.atomic import atomic_path, atomic_write_text
 from .config import DRAG_MODELS, TrainConfig, ppo_train_cfg
 
@@ -229,9 +229,8 @@ class PoseRunner(OnPolicyRunner):
             if self.alg.load(loaded, load_cfg, strict):
                 self.current_learning_iteration = loaded["iter"]
         except (RuntimeError, KeyError, TypeError, ValueError) as e:
-            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
             raise InputError(f"{path}: the checkpoint does not fit this run's networks (hidden sizes, observation "
-                             f"normalisation): {first[:300]}") from None
+                             f"normalisation): {first_line(e)[:300]}") from None
         return loaded.get("infos")
 
 
