@@ -115,7 +115,6 @@ def main(argv=None) -> int:
                 run["ratio_velocity"] = a.improvement("velocity_error_norm")
             run["seconds"] = time.time() - t0
             runs.append(run)
-            atomic_write_text(partial, json.dumps({"settings": vars(args), "runs": runs}, indent=1) + "\n")
             print(f"{case:<19} seed {seed} {kind:<9} -> {run['top']:<19} significant {sig} "
                   f"({run['seconds']:.1f} s)", flush=True)
 
@@ -198,7 +197,6 @@ def loop_cases(vehicle: str, per_class: int) -> list[dict]:
 
 
 def loop_suite(args) -> int:
-    import numpy as np
     import warp as wp
 
     from corl_warp.diagnose import diagnose_logs, diagnose_loop
@@ -215,7 +213,6 @@ def loop_suite(args) -> int:
         done = {(r["vehicle"], r["cls"], r["case"], r["seed"]): r for r in json.loads(partial.read_text())["runs"]}
         print(f"resuming: {len(done)} cases done in {partial}")
     runs = []
-    t_start = time.time()
     k = 0
     for vehicle in args.vehicles:
         for case in loop_cases(vehicle, args.per_class):

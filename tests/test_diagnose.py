@@ -327,3 +327,21 @@ def test_cli_table_and_errors(tmp_path, capsys):
     assert main(["diagnose", "--table", str(table), "--model", str(nominal), "--out", str(out2),
                  "--add", "thruster_lag"]) == 1
     assert "thrusters are not part of a wrench table" in capsys.readouterr().err
+
+
+def test_confusion_benchmark_default_suite_runs_and_writes_its_table(tmp_path):
+    """benchmarks/diagnosis_confusion.py's default (single-effect) suite, one case and seed: it runs to the
+    end and its JSON records the planted effect found first and significant."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("diagnosis_confusion", Path(__file__).resolve().parents[1]
+                                                  / "benchmarks" / "diagnosis_confusion.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = tmp_path / "confusion.json"
+    assert mod.main(["--cases", "current", "--seeds", "1", "--replicates", "1", "--out", str(out)]) == 0
+    body = json.loads(out.read_text())
+    (run,) = body["runs"]
+    assert run["case"] == "current" and run["top"] == "current" and run["first_and_significant"]
+    assert body["summary"]["current"]["rate"] == 1.0 and "current" in body["table"]
+    assert not list(tmp_path.glob("*.partial.json"))
