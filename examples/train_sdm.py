@@ -55,7 +55,7 @@ from dataclasses import asdict, replace
 from pathlib import Path
 
 from corl_warp.assets import SDM_MODEL  # buoyancy + the reference SDM, shipped in the package
-from corl_warp.train.config import main_job_config  # noqa: F401  (benchmarks and tests read it from here too)
+from corl_warp.train.config import main_job_config  # (benchmarks and tests read it from here too)
 from corl_warp.train.evaluate import EvalConfig
 
 

@@ -74,14 +74,15 @@ def test_reward_scale_puts_every_reward_at_the_main_jobs_peak():
 
 
 def test_train_config_of_a_cell():
-    from corl_warp.study.recipe import CPU_RECIPE, SHAPING, train_config
+    from corl_warp.study.recipe import CPU_RECIPE, train_config
+    from corl_warp.train.config import MAIN_JOB_SHAPING
 
     cfg = train_config("assets/models/box.toml", "survey", 2, CPU_RECIPE, "/tmp/x", "cpu", payload_range=True)
     assert cfg.env.reward == "survey" and cfg.env.reward_overrides == "" and cfg.env.reward_scale == pytest.approx(3 / 27)
     assert (cfg.env.dr_volume_frac, cfg.env.dr_cob_radius) == (0.02, 0.02) and cfg.env.seed == 2
     assert (cfg.env.success_pos, cfg.env.success_ori_deg) == (0.5, 180.0)
     tank = train_config("assets/models/box.toml", "balanced", 0, CPU_RECIPE, "/tmp/x", "cpu")
-    assert tank.env.reward_overrides == SHAPING and tank.env.reward_scale == pytest.approx(1.0)
+    assert tank.env.reward_overrides == MAIN_JOB_SHAPING and tank.env.reward_scale == pytest.approx(1.0)
     assert (tank.env.dr_volume_frac, tank.env.dr_cob_radius) == (0.01, 0.01)
     assert (tank.policy.std_anneal_start, tank.policy.std_anneal_end) == (0.5, 1.0)  # the main job's schedule
     assert tank.iterations == 700 and tank.ppo.desired_kl == 0.02 and tank.save_interval == 50

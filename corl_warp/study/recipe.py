@@ -31,15 +31,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 from ..errors import InputError
-from ..train.config import MAIN_JOB_SHAPING
+from ..train.config import MAIN_JOB_SHAPING, main_job_config
 
-__all__ = ["Plateau", "Recipe", "CPU_RECIPE", "GPU_RECIPE", "SHAPING", "REFERENCE_MAX_REWARD", "max_reward",
+__all__ = ["Plateau", "Recipe", "CPU_RECIPE", "GPU_RECIPE", "REFERENCE_MAX_REWARD", "max_reward",
            "reward_overrides", "train_config", "success_tolerances", "training_model", "resolve_study_model",
            "STUDY_MODELS", "DR_NOMINAL", "DR_PAYLOAD", "PAYLOAD_MASS", "check_recipe"]
 
-#: the main job's two extra position Gaussians, on top of the paper's tank sets
-SHAPING = MAIN_JOB_SHAPING
-#: the largest per-step reward of the main job's balanced reward with SHAPING: every reward is scaled to it
+#: the largest per-step reward of the main job's balanced reward with its shaping (MAIN_JOB_SHAPING):
+#: every reward is scaled to it
 REFERENCE_MAX_REWARD = 3.0
 #: buoyancy randomisation (volume fraction, COB radius [m]): the paper's nominal range and its doubled
 #: payload range
@@ -105,10 +104,11 @@ def max_reward(spec) -> float:
 
 
 def reward_overrides(reward: str) -> str:
-    """The coefficient overrides of a reward set in the study: SHAPING for the tank sets, none for survey."""
+    """The coefficient overrides of a reward set in the study: the main job's shaping (MAIN_JOB_SHAPING) for
+    the tank sets, none for survey."""
     from ..train.rewards import reward_spec
 
-    return SHAPING if reward_spec(reward).kind == "gaussian" else ""
+    return MAIN_JOB_SHAPING if reward_spec(reward).kind == "gaussian" else ""
 
 
 def success_tolerances(reward: str) -> dict:
@@ -125,7 +125,6 @@ def train_config(model: str, reward: str, seed: int, recipe: Recipe, out: str, d
                  payload_range: bool = False):
     """The TrainConfig of one cell: model file ``model``, reward set ``reward``, ``seed``; the doubled buoyancy
     randomisation with ``payload_range``."""
-    from ..train.config import main_job_config
     from ..train.rewards import reward_spec
 
     overrides = reward_overrides(reward)
