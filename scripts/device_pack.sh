@@ -5,12 +5,15 @@
 # (ignored by git).
 #
 #   usage: scripts/device_pack.sh            (needs network access to PyPI)
+#   DEVICE_PKGS="..." DEVPKGS_DIR=.devpkgs/NAME scripts/device_pack.sh   (another set into another folder,
+#   e.g. the core without MuJoCo in fewer chunks, and MuJoCo alone for benchmarks/bench_peers.py)
 #
 # On the device, in N calls straight after one another (the machine is given back 30 s after a
 # call), carrying .devpkgs/s1, then .devpkgs/s2, ... (the last one holds install.sh):
 #   mkdir -p /tmp/stage && cp .devpkgs/s1/* /tmp/stage/
 #   cp .devpkgs/s2/* /tmp/stage/   (and so on)
 #   cp .devpkgs/sN/chunk.* /tmp/stage/ && bash .devpkgs/sN/install.sh && export PYTHONPATH=/tmp/site:$PWD && ...
+# (a one-chunk set installs from where it was carried: bash DIR/s1/install.sh DIR/s1; sets add to /tmp/site)
 # The device runs Python 3.12 on x86-64 Linux with torch, numpy, scipy, matplotlib, pandas,
 # tensorboard and onnx already installed. Left out: viser and its websockets/msgspec/zstandard (no
 # viewer there), newton's tests and examples, Warp's examples, tests and CPU compiler; added: pyvers
@@ -18,6 +21,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 work=$(mktemp -d)
+dest=${DEVPKGS_DIR:-.devpkgs}
 DEVICE_PKGS=${DEVICE_PKGS:-"warp-lang==1.20.1 newton==1.8.0 newton-usd-schemas rsl-rl-lib==6.1.0 usd-core==26.11 \
 trimesh==5.2.5 tensordict pyvers GitPython gitdb smmap mujoco-core==4.1.0 mujoco-warp==4.1.0 absl-py etils"}
 # shellcheck disable=SC2086  # DEVICE_PKGS is a list
@@ -34,21 +38,21 @@ rm -rf "$work/site/warp/examples" "$work/site/warp/tests" "$work/site/warp/bin/w
 rm -rf "$work/site/newton/tests" "$work/site/newton/examples"
 find "$work/site" -name __pycache__ -type d -prune -exec rm -rf {} +
 tar -C "$work/site" -cf - . | xz -T2 -9e > "$work/site.tar.xz"
-rm -rf .devpkgs/s1 .devpkgs/s2 .devpkgs/s3 .devpkgs/s4
+rm -rf "$dest"/s[0-9]*
 # each call carries one chunk beside the tracked tree: a chunk takes what the 64 MiB of a call leaves (1 MiB spare)
 tree=$(git ls-files -z | xargs -0 du -cb | tail -1 | cut -f1)
 chunk=$((64 * 1048576 - tree - 1048576))
 [ "$chunk" -gt 4194304 ] || { echo "the tracked tree ($tree bytes) leaves no room for a chunk" >&2; exit 1; }
 (cd "$work" && split -b "$chunk" -d site.tar.xz chunk.)
 i=0
-for c in "$work"/chunk.*; do i=$((i+1)); mkdir -p ".devpkgs/s$i"; mv "$c" ".devpkgs/s$i/"; done
-cat > ".devpkgs/s$i/install.sh" <<'INNER'
+for c in "$work"/chunk.*; do i=$((i+1)); mkdir -p "$dest/s$i"; mv "$c" "$dest/s$i/"; done
+cat > "$dest/s$i/install.sh" <<'INNER'
 set -e
 mkdir -p /tmp/site
-cat /tmp/stage/chunk.* | xz -d | tar -C /tmp/site -xf -
+cat "${1:-/tmp/stage}"/chunk.* | xz -d | tar -C /tmp/site -xf -
 echo "installed into /tmp/site: $(ls /tmp/site | grep -c dist-info) packages"
 INNER
 grep -qxF "/.devpkgs/" .git/info/exclude 2>/dev/null || echo "/.devpkgs/" >> .git/info/exclude
 rm -rf "$work"
-du -sh .devpkgs/s*
-echo "$i chunk(s) in .devpkgs/s1..s$i (git's tracked tree: $(git ls-files -z | xargs -0 du -cb | tail -1 | cut -f1) bytes)"
+du -sh "$dest"/s[0-9]*
+echo "$i chunk(s) in $dest/s1..s$i (git's tracked tree: $(git ls-files -z | xargs -0 du -cb | tail -1 | cut -f1) bytes)"

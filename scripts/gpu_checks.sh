@@ -9,7 +9,7 @@
 #   EXTRA: more study options with ',' for ' ', e.g. --quick,--iterations,30; its report is copied to OUTDIR)
 #   (weights: the reference SDM with the full default recipe, 200 epochs, resumable; the file is
 #   copied to OUTDIR/reference_sdm.pt when done)
-# Stage limits (s): tests 300 (170 cold before the bf16 test: kernel compilation), step 120 + 150, sdm 400 (each
+# Stage limits (s; train: TRAIN_LIMIT, default 540): tests 300 (170 cold before the bf16 test: kernel compilation), step 120 + 150, sdm 400 (each
 # new tile configuration compiles for minutes), train 540, weights 540: keep one device call's
 # stages inside its 600 s.
 set -uo pipefail
@@ -70,7 +70,7 @@ for stage in "$@"; do
               | grep -v Warning | tee "$out/bench_ppo_host.log" ;;
     train:*) IFS=: read -r _ envs iters every from mode sets <<< "$stage"
             use_new_weights
-            timeout 540 "$PY" benchmarks/bench_train.py --device cuda:0 --envs "$envs" --iterations "${iters:-1200}" \
+            timeout "${TRAIN_LIMIT:-540}" "$PY" benchmarks/bench_train.py --device cuda:0 --envs "$envs" --iterations "${iters:-1200}" \
               --eval-every "${every:-25}" --eval-from "${from:-0}" --sdm-mode "${mode:-baked}" --episodes 1000 ${SEEDS:+--seeds $SEEDS} ${sets:+--set ${sets//,/ }} \
               2>&1 | awk '/^it /{n++; if (n%50) next} {print; fflush()}' | tee "$out/bench_train_$envs.log" ;;
     weights|weights:*) lim=${stage#weights}; lim=${lim#:}; mkdir -p /tmp/ref; t0=$SECONDS
