@@ -20,31 +20,6 @@ def _run(args: list[str], timeout: float = 600) -> subprocess.CompletedProcess:
                           timeout=timeout)
 
 
-def test_train_sdm_tiny(tmp_path):
-    out = tmp_path / "run"
-    args = [str(REPO / "examples" / "train_sdm.py"), "--out", str(out), "--iterations", "2", "--envs", "64",
-            "--episodes", "4", "--seed", "3"]
-    if not REFERENCE_SDM.is_file():  # the SDM weights are made by scripts/make_reference_data.sh
-        args += ["--model", str(HULL_DRAG_MODEL)]
-    p = _run(args)
-    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
-    for name in ("policy.pt", "model.toml", "eval.json", "config.json"):
-        assert (out / name).is_file(), name
-    assert list(out.glob("events.out.tfevents.*")), "no TensorBoard log"
-    report = json.loads((out / "eval.json").read_text())
-    assert 0.0 <= report["success_rate"] <= 1.0
-    assert report["episodes"] == 4
-    assert report["train_sdm"]["iterations"] == 2
-    # one progress line per iteration, and the paths and the success rate at the end
-    assert p.stdout.count("| reward/step") == 2
-    for where in (out / "policy.pt", out / "model.toml", out / "eval.json"):
-        assert str(where) in p.stdout
-    assert "success rate" in p.stdout
-    if REFERENCE_SDM.is_file():  # on the CPU the SDM runs baked, and the example says so
-        assert 'mode = "baked"' in (out / "model.toml").read_text()
-        assert "a faster evaluation of the same SDM" in p.stdout
-
-
 def test_train_sdm_missing_model(tmp_path):
     p = _run([str(REPO / "examples" / "train_sdm.py"), "--out", str(tmp_path / "x"), "--model",
               str(tmp_path / "nope.toml"), "--iterations", "1"], timeout=120)
@@ -52,8 +27,28 @@ def test_train_sdm_missing_model(tmp_path):
     assert "nope.toml" in p.stderr
 
 
-def test_train_sdm_deterministic(tmp_path):
-    """Same seed, same policy outputs and report (a few iterations)."""
+def _check_tiny_run(out: Path, stdout: str, iterations: int, episodes: int) -> None:
+    """What a tiny main job leaves behind and prints."""
+    for name in ("policy.pt", "model.toml", "eval.json", "config.json"):
+        assert (out / name).is_file(), name
+    assert list(out.glob("events.out.tfevents.*")), "no TensorBoard log"
+    report = json.loads((out / "eval.json").read_text())
+    assert 0.0 <= report["success_rate"] <= 1.0
+    assert report["episodes"] == episodes
+    assert report["train_sdm"]["iterations"] == iterations
+    # one progress line per iteration, and the paths and the success rate at the end
+    assert stdout.count("| reward/step") == iterations
+    for where in (out / "policy.pt", out / "model.toml", out / "eval.json"):
+        assert str(where) in stdout
+    assert "success rate" in stdout
+    if REFERENCE_SDM.is_file():  # on the CPU the SDM runs baked, and the example says so
+        assert 'mode = "baked"' in (out / "model.toml").read_text()
+        assert "a faster evaluation of the same SDM" in stdout
+
+
+def test_train_sdm_tiny_runs_are_complete_and_deterministic(tmp_path):
+    """A tiny main job writes its outputs and says where; the same seed gives the same policy outputs
+    and report."""
     import torch
 
     reports, outs = [], []
@@ -61,10 +56,11 @@ def test_train_sdm_deterministic(tmp_path):
         out = tmp_path / f"run{k}"
         args = [str(REPO / "examples" / "train_sdm.py"), "--out", str(out), "--iterations", "3", "--envs", "64",
                 "--episodes", "8", "--seed", "5"]
-        if not REFERENCE_SDM.is_file():
+        if not REFERENCE_SDM.is_file():  # the SDM weights are made by scripts/make_reference_data.sh
             args += ["--model", str(HULL_DRAG_MODEL)]
         p = _run(args)
         assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
+        _check_tiny_run(out, p.stdout, iterations=3, episodes=8)
         reports.append(json.loads((out / "eval.json").read_text()))
         outs.append(out)
     for key in ("success_rate", "final_pos_err_m", "final_ori_err_deg", "control_effort_s"):
