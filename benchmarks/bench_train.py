@@ -6,7 +6,9 @@ two position terms, observation normalisation, late std cap) at ``--envs`` world
 held-out episodes of the same model (the evaluation stream of ``corl-warp evaluate``, success =
 0.20 m and 25 deg held over the last 1 s). Training stops at the first evaluation at or above
 ``--target``. The reported time to target counts training only (collection + update + setup),
-not the evaluations, which a user would not run that often.
+not the evaluations, which a user would not run that often. With ``--validation-episodes N`` each
+evaluation also runs N episodes of the main job's validation stream (seed + 10,000, the episodes its
+early stop validates on), so the two can be compared at the same checkpoints.
 
     python benchmarks/bench_train.py --device cuda:0 --envs 10000 --iterations 400 --seeds 0 1 2
 
@@ -39,16 +41,17 @@ from corl_warp.assets import SDM_MODEL  # noqa: E402
 
 
 def main_job():
-    """examples/train_sdm.py's main-job TrainConfig and its SDM loader (one definition of them)."""
+    """examples/train_sdm.py: its main-job TrainConfig, SDM loader and validation seed offset (one
+    definition of them)."""
     spec = importlib.util.spec_from_file_location("train_sdm_example", ROOT / "examples" / "train_sdm.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    return mod.main_job_config(), mod.sdm_model
+    return mod.main_job_config(), mod.sdm_model, mod.VALIDATION_SEED_OFFSET
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    job, sdm_model = main_job()
+    job, sdm_model, validation_offset = main_job()
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--envs", type=int, default=job.env.num_envs)
     ap.add_argument("--iterations", type=int, default=job.iterations,
@@ -57,6 +60,8 @@ def main() -> None:
     ap.add_argument("--eval-from", type=int, default=0, help="first iteration to evaluate at")
     ap.add_argument("--episodes", type=int, default=1000)
     ap.add_argument("--target", type=float, default=0.9)
+    ap.add_argument("--validation-episodes", type=int, default=0,
+                    help="also evaluate this many episodes of the main job's validation stream at each evaluation")
     ap.add_argument("--seeds", type=int, nargs="+", default=[job.env.seed], help="training seeds, run in turn")
     ap.add_argument("--sdm-mode", default="auto", choices=("auto", "mlp", "baked"),
                     help="auto: the fused MLP on CUDA, the baked grid on the CPU (as the main job)")
@@ -82,7 +87,7 @@ def main() -> None:
     runs = []
     for seed in args.seeds:
         say(f"=== seed {seed}", flush=True)
-        runs.append(run_seed(args, job, sdm_model, seed, say))
+        runs.append(run_seed(args, job, sdm_model, seed, say, validation_offset))
     if not main_rank:
         return
     summary = seed_summary([r["summary"] for r in runs], args.target)
@@ -121,7 +126,7 @@ def seed_summary(summaries: list[dict], target: float) -> dict:
     return out
 
 
-def run_seed(args, job, sdm_model, seed: int, say=print) -> dict:
+def run_seed(args, job, sdm_model, seed: int, say=print, validation_offset: int = 10_000) -> dict:
     """One training run to the target at ``seed``: its summary, evaluations and per-iteration history
     (under torchrun: rank 0 evaluates; its decision to stop stops every process)."""
     import warp as wp
@@ -151,15 +156,22 @@ def run_seed(args, job, sdm_model, seed: int, say=print) -> dict:
         policy = runner.alg.get_policy().as_jit().to(device).eval()
         rep = evaluate(EvalConfig(policy="<in memory>", model="<in memory>", episodes=args.episodes,
                                   seed=seed, device=device), model=model, policy=policy)
+        val = None
+        if args.validation_episodes > 0:
+            val = evaluate(EvalConfig(policy="<in memory>", model="<in memory>", episodes=args.validation_episodes,
+                                      seed=seed + validation_offset, device=device), model=model,
+                           policy=policy)["success_rate"]
         runner.alg.train_mode()
         dt = time.perf_counter() - t
         train_s = t - clock["t0"] - clock["eval_s"]
         clock["eval_s"] += dt
         evals.append({"iteration": it + 1, "train_s": train_s, "success_rate": rep["success_rate"],
                       "median_pos_err_m": rep["final_pos_err_m"]["median"],
-                      "median_ori_err_deg": rep["final_ori_err_deg"]["median"], "eval_s": dt})
+                      "median_ori_err_deg": rep["final_ori_err_deg"]["median"], "eval_s": dt,
+                      **({"validation_success": val} if val is not None else {})})
         say(f"  eval at iteration {it + 1}: success {rep['success_rate']:.1%} of {args.episodes} "
-              f"(training time so far {train_s:.1f} s; evaluation took {dt:.1f} s)", flush=True)
+            + (f"(validation {val:.1%} of {args.validation_episodes}) " if val is not None else "")
+            + f"(training time so far {train_s:.1f} s; evaluation took {dt:.1f} s)", flush=True)
         if rep["success_rate"] >= args.target:
             clock["reached"] = evals[-1]
             return True

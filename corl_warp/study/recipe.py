@@ -85,7 +85,7 @@ class Recipe:
                                                              and (last_plan - it) % every == 0)
 
 
-# CPU: the main job's 1024 worlds, 700 iterations and KL target of 0.02 (~5 min on an idle 2-core machine);
+# CPU: 1024 worlds with the main job's 700-iteration plan and KL target of 0.02;
 # a cell that has not plateaued by then trains on to at most 1100.
 CPU_RECIPE = Recipe(envs=1024, iterations=700, max_iterations=1100, desired_kl=0.02, eval_episodes=200)
 # GPU: the paper's 10,000 worlds; the 700-iteration plan with a KL target of 0.02 reached 90% held-out
