@@ -8,7 +8,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-
 REPO = Path(__file__).resolve().parents[1]
 from corl_warp.assets import HULL_DRAG_MODEL, REFERENCE_SDM
 
