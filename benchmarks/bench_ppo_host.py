@@ -54,7 +54,7 @@ def run(envs: int, device: str, iterations: int, fused: bool) -> dict:
     from corl_warp.train.config import ppo_train_cfg
     from corl_warp.train.runner import PoseRunner
 
-    job = main_job()[0]
+    job, _ = main_job()
     cfg = replace(job, iterations=iterations, device=device, env=replace(job.env, num_envs=envs),
                   ppo=replace(job.ppo, fused_adam=fused))
     torch.manual_seed(0)

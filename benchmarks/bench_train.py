@@ -41,17 +41,17 @@ from corl_warp.assets import SDM_MODEL  # noqa: E402
 
 
 def main_job():
-    """examples/train_sdm.py: its main-job TrainConfig, SDM loader and validation seed offset (one
-    definition of them)."""
+    """examples/train_sdm.py's main-job TrainConfig, and the example itself (its SDM loader, validation
+    stream and in-training evaluation: one definition of them)."""
     spec = importlib.util.spec_from_file_location("train_sdm_example", ROOT / "examples" / "train_sdm.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    return mod.main_job_config(), mod.sdm_model, mod.VALIDATION_SEED_OFFSET
+    return mod.main_job_config(), mod
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    job, sdm_model, validation_offset = main_job()
+    job, example = main_job()
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--envs", type=int, default=job.env.num_envs)
     ap.add_argument("--iterations", type=int, default=job.iterations,
@@ -87,7 +87,7 @@ def main() -> None:
     runs = []
     for seed in args.seeds:
         say(f"=== seed {seed}", flush=True)
-        runs.append(run_seed(args, job, sdm_model, seed, say, validation_offset))
+        runs.append(run_seed(args, job, example, seed, say))
     if not main_rank:
         return
     summary = seed_summary([r["summary"] for r in runs], args.target)
@@ -126,20 +126,19 @@ def seed_summary(summaries: list[dict], target: float) -> dict:
     return out
 
 
-def run_seed(args, job, sdm_model, seed: int, say=print, validation_offset: int = 10_000) -> dict:
+def run_seed(args, job, example, seed: int, say=print) -> dict:
     """One training run to the target at ``seed``: its summary, evaluations and per-iteration history
     (under torchrun: rank 0 evaluates; its decision to stop stops every process)."""
     import warp as wp
     from corl_warp.model import load_model
     from corl_warp.train.config import apply_overrides
-    from corl_warp.train.evaluate import EvalConfig, evaluate
     from corl_warp.train.distributed import rank_device, ranks_from_env
     from corl_warp.train.runner import train
 
     ranks = ranks_from_env()
     device = rank_device(args.device, ranks)
     if args.sdm_mode == "auto":
-        model, _ = sdm_model(Path(args.model), device)
+        model, _ = example.sdm_model(Path(args.model), device)
     else:
         model = load_model(args.model)
         model = model.with_effect("sdm", **dict(model.effect("sdm").to_toml_values(), mode=args.sdm_mode))
@@ -153,15 +152,11 @@ def run_seed(args, job, sdm_model, seed: int, say=print, validation_offset: int 
         if not ranks.main or it < args.eval_from or (it + 1) % args.eval_every:
             return False
         t = time.perf_counter()
-        policy = runner.alg.get_policy().as_jit().to(device).eval()
-        rep = evaluate(EvalConfig(policy="<in memory>", model="<in memory>", episodes=args.episodes,
-                                  seed=seed, device=device), model=model, policy=policy)
+        rep = example.evaluate_in_training(runner, model, device, args.episodes, seed)
         val = None
         if args.validation_episodes > 0:
-            val = evaluate(EvalConfig(policy="<in memory>", model="<in memory>", episodes=args.validation_episodes,
-                                      seed=seed + validation_offset, device=device), model=model,
-                           policy=policy)["success_rate"]
-        runner.alg.train_mode()
+            val = example.evaluate_in_training(runner, model, device, args.validation_episodes,
+                                               seed + example.VALIDATION_SEED_OFFSET)["success_rate"]
         dt = time.perf_counter() - t
         train_s = t - clock["t0"] - clock["eval_s"]
         clock["eval_s"] += dt

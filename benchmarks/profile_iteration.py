@@ -69,7 +69,7 @@ def ops_by_phase(events, iterations: int) -> dict[str, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cpu")
-    job = main_job()[0]
+    job, _ = main_job()
     ap.add_argument("--envs", type=int, default=job.env.num_envs)
     ap.add_argument("--sdm-mode", default="baked", choices=("mlp", "baked"))
     ap.add_argument("--iterations", type=int, default=2, help="profiled iterations (after 2 warm-up ones)")

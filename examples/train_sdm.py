@@ -64,8 +64,8 @@ from dataclasses import asdict, replace
 from pathlib import Path
 
 from corl_warp.assets import SDM_MODEL  # buoyancy + the reference SDM, shipped in the package
-from corl_warp.train.config import main_job_config  # (benchmarks and tests read it from here too)
 from corl_warp.io.validate import number, positive_int
+from corl_warp.train.config import main_job_config  # (benchmarks and tests read it from here too)
 from corl_warp.train.evaluate import EvalConfig
 
 STOP_AT = 0.95  # validation success at which the main job stops training
@@ -177,7 +177,6 @@ def early_stop(model, device: str, args, out: Path, validations: list):
     ``args.validate_every`` iterations, the policy's success on the validation episodes (appended to
     ``validations`` and written to ``out/validation.json``); True (stop) once it reaches ``args.stop_at``."""
     from corl_warp.io.atomic import atomic_write_text
-    from corl_warp.train.evaluate import evaluate
 
     first = max(1, args.iterations // 2)
 
@@ -185,10 +184,7 @@ def early_stop(model, device: str, args, out: Path, validations: list):
         it = int(rec["it"]) + 1
         if it < first or it % args.validate_every:
             return False
-        policy = runner.alg.get_policy().as_jit().to(device).eval()
-        rep = evaluate(EvalConfig(policy="<in training>", model="<training model>", episodes=VALIDATION_EPISODES,
-                                  seed=args.seed + VALIDATION_SEED_OFFSET, device=device), model=model, policy=policy)
-        runner.alg.train_mode()
+        rep = evaluate_in_training(runner, model, device, VALIDATION_EPISODES, args.seed + VALIDATION_SEED_OFFSET)
         done = rep["success_rate"] >= args.stop_at
         validations.append({"iteration": it, "success_rate": rep["success_rate"]})
         atomic_write_text(out / "validation.json", json.dumps(validations, indent=1) + "\n")
@@ -197,6 +193,19 @@ def early_stop(model, device: str, args, out: Path, validations: list):
         return done
 
     return on_iteration
+
+
+def evaluate_in_training(runner, model, device: str, episodes: int, seed: int) -> dict:
+    """The evaluation report of the policy ``runner`` is training, now, on ``episodes`` episodes of the
+    evaluation stream ``seed`` of ``model`` (in memory: nothing written); the policy goes back to
+    training mode after it."""
+    from corl_warp.train.evaluate import evaluate
+
+    policy = runner.alg.get_policy().as_jit().to(device).eval()
+    rep = evaluate(EvalConfig(policy="<in training>", model="<training model>", episodes=episodes, seed=seed,
+                              device=device), model=model, policy=policy)
+    runner.alg.train_mode()
+    return rep
 
 
 def _fmt(x, spec: str) -> str:

@@ -9,8 +9,8 @@
 #   EXTRA: more study options with ',' for ' ', e.g. --quick,--iterations,30; its report is copied to OUTDIR)
 #   (weights: the reference SDM with the full default recipe, 200 epochs, resumable; the file is
 #   copied to OUTDIR/reference_sdm.pt when done)
-# Stage limits (s; train: TRAIN_LIMIT, default 540): tests 300 (170 cold before the bf16 test: kernel compilation), step 120 + 150, sdm 400 (each
-# new tile configuration compiles for minutes), train 540, weights 540: keep one device call's
+# Stage limits (s): tests 300 (170 cold before the bf16 test: kernel compilation), step 120 + 150, sdm 400 (each
+# new tile configuration compiles for minutes), train 540 (TRAIN_LIMIT), weights 540: keep one device call's
 # stages inside its 600 s.
 set -uo pipefail
 dest=${1:?out dir}; shift
