@@ -104,7 +104,9 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=positive_int, default=EvalConfig.episodes, help="held-out evaluation episodes")
     ap.add_argument("--model", default=str(SDM_MODEL), help="model file to train on (default: the SDM model)")
     ap.add_argument("--device", default="cpu", help="cpu | cuda | cuda:<k>")
-    ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (1: deterministic, best on small VMs)")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch CPU threads (1: how the seeds in docs/performance.md were measured; another "
+                         "count sums in another order and so trains another run)")
     ap.add_argument("--stop-at", type=number(float, 0.0, 1.0, lo_open=True, what="a fraction in (0, 1]"), default=STOP_AT,
                     help=f"stop training at the first validation ({VALIDATION_EPISODES} episodes of another seed "
                          "stream than the held-out ones) whose success reaches this fraction")
