@@ -182,6 +182,47 @@ def test_compound_triple_found_and_added_until_nothing_is_missing():
     np.testing.assert_allclose(m.effect("quadratic_drag").values["c"][0][:3], C[:3], rtol=0.1)
 
 
+@pytest.mark.parametrize("noise", ["none", "realistic"])
+def test_weak_form_current_estimate_against_the_truth(noise):
+    """The weak-form estimate of a present current (variable projection, the linear effects solved at each
+    step) from a start 1 cm/s off per component: within 0.1 mm/s of the true current on noise-free logs (what
+    is left is the weak form's own discretisation error against the simulator's integrator); with sensor
+    noise within 0.5 mm/s and 4 of its standard errors (which run about 1.3x small: docs/diagnosis.md). This
+    seed's shooting estimate is off by 1.2 mm/s."""
+    from corl_warp.diagnose.add import weak_form_nonlinear
+
+    nominal, truth, trials = hidden_effect_case("current", 204, kind="multisine", vehicle="bluerov2_heavy",
+                                                noise=noise)
+    v_true = np.asarray(HIDDEN["current"]["v_c"])
+    start = truth.with_effect("current", v_c=v_true + np.array([-0.01, 0.01, -0.01]))
+    fitted, se = weak_form_nonlinear(start, trials, ["current"])
+    err = fitted.effect("current").values["v_c"][0] - v_true
+    if noise == "none":
+        assert np.all(np.abs(err) < 1e-4), err
+    else:
+        assert np.all(np.abs(err) < 5e-4) and np.all(np.abs(err) < 4 * se["current"]), (err, se)
+        assert np.all((se["current"] > 1e-5) & (se["current"] < 1e-3)), se
+
+
+def test_loop_on_a_hidden_current_adds_only_the_current():
+    """The BlueROV2 Heavy with a hidden current (seed 200, multisine): the loop adds the current and ends
+    clean. When the add step left the current at its shooting estimate (1.3 mm/s off vertically), the next
+    diagnosis found a spurious net buoyancy of -0.13 N to make up for it."""
+    from corl_warp.diagnose import diagnose_loop
+
+    nominal, truth, trials = hidden_effect_case("current", 200, kind="multisine", vehicle="bluerov2_heavy")
+    loop = diagnose_loop(nominal, trials, seed=200, replicates=3)
+    assert loop.added == ["current"] and loop.verdict == "clean", [r.diagnosis.summary() for r in loop.rounds]
+    fit = loop.rounds[0].added.fit
+    cur = [p for p in fit.params if p.effect == "current"]
+    assert "weak-form variable projection (current)" in fit.method
+    v_true = np.asarray(HIDDEN["current"]["v_c"])
+    assert len(cur) == 3
+    for p in cur:
+        assert abs(p.value - v_true[p.index[0]]) < 4 * p.se < 4e-3 and p.ci_high - p.ci_low > 2 * p.se, p
+    np.testing.assert_allclose(loop.model.effect("current").values["v_c"][0], v_true, atol=5e-4)
+
+
 def test_correct_model_comes_back_clean():
     nominal, truth, trials = hidden_effect_case("none", SEED)
     d = diagnose_logs(nominal, trials=trials, seed=SEED)

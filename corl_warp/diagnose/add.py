@@ -16,8 +16,12 @@ other linear effects refitted with it (``refit=True``):
 - when the model then has a current or a thruster lag, all of these together by multiple shooting
   from the estimates so far (at most :data:`JOINT_MAX` coefficients; coupled and polynomial drag
   keep their weak-form values): fitting the two sets in turn stops short of the joint optimum
-  when they are correlated (a lag and the added mass both delay the response); then the linear
-  ones once more by the weak form.
+  when they are correlated (a lag and the added mass both delay the response); then, by the weak
+  form the diagnosis scores the model by, a current once more (variable projection,
+  :func:`weak_form_nonlinear`) and the linear ones once more. The shooting estimate of a current,
+  from noisy starts of 2 s windows, scatters 3-4x more than the weak form's (errors of 0.5 vs
+  0.15 mm/s on synthetic logs); left there, it made the next diagnosis find a spurious net
+  buoyancy making up for its vertical error. A lag keeps its shooting estimate.
 
 Errors on the test blocks, per axis: velocity RMSE of multiple-shooting predictions over
 ``horizon`` (:func:`corl_warp.sysid.replay.replay`) and RMS of the window-mean weak-form
@@ -37,7 +41,7 @@ from typing import Sequence
 import numpy as np
 
 from ..errors import InputError, SimulationDiverged
-from ..sysid.regressors import FIT_SPECS, NONLINEAR_EFFECTS
+from ..sysid.regressors import FIT_SPECS, NONLINEAR_EFFECTS, param_array
 from ..sysid.replay import AXES, WRENCH_AXES, Trial
 from ..sysid.stats import noise_levels
 from ..sysid.weakform import WeakForm
@@ -46,7 +50,8 @@ from .defaults import ADD_BLOCKS, HORIZON, WINDOW
 from ._threads import single_threaded
 from .weak import attitude_noise
 
-__all__ = ["AddResult", "split_blocks", "fit_effect", "heldout_errors", "add_effect", "resolve_effect"]
+__all__ = ["AddResult", "split_blocks", "fit_effect", "weak_form_nonlinear", "heldout_errors", "add_effect",
+           "resolve_effect"]
 
 MIN_BLOCK = 3.0  # [s] shorter blocks are dropped
 JOINT_MAX = 40  # a final joint multiple-shooting fit of every free coefficient when there are at most this many
@@ -150,11 +155,18 @@ def fit_effect(model, trials: Sequence[Trial], effect: str, *, refit: bool = Tru
         if nuis:
             stages.append(fit_model(stages[-1].model, None, nuis, **weak))
     joint = [f for f in dict.fromkeys([spec, *nuis, *others]) if f not in JOINT_EXCLUDED]
+    current, lin = None, []
     if len(stages) > 1 and _scalars(stages[-1].model, joint) <= JOINT_MAX:
         # nonlinear and linear parameters together: the stages above alternate between two correlated sets
         # (a lag and the added mass both delay the response) and stop short of the joint optimum
         stages.append(fit_model(stages[-1].model, None, joint, **shooting))
-        # and the linear ones once more by the weak form, which the diagnosis scores them by
+        # then the weak form, which the diagnosis scores the model by: a current by variable projection
+        # (its shooting estimate, from noisy starts of 2 s windows, scatters 3-4x more), the linear ones
+        # once more by least squares
+        if "current" in joint:
+            model_wf, se = weak_form_nonlinear(stages[-1].model, trials, ["current"], window=window, device=device)
+            current = _current_params(stages[-1], model_wf, se["current"])
+            stages[-1] = replace(stages[-1], model=model_wf)
         lin = [f for f in dict.fromkeys([spec, *nuis]) if FIT_SPECS[f.partition(".")[0]].linear]
         if lin:
             stages.append(fit_model(stages[-1].model, None, lin, **weak))
@@ -165,11 +177,61 @@ def fit_effect(model, trials: Sequence[Trial], effect: str, *, refit: bool = Tru
     for st in stages:  # the last estimate of every parameter
         for prm in st.params:
             params[prm.name] = prm
-    return replace(last, params=list(params.values()), method=", then ".join(st.method for st in stages),
+    methods = [st.method for st in stages]
+    if current:
+        params.update((prm.name, prm) for prm in current)
+        methods.insert(len(methods) - 1 if lin else len(methods), "weak-form variable projection (current)")
+    return replace(last, params=list(params.values()), method=", then ".join(methods),
                    warnings=[w for st in stages for w in st.warnings],
                    collinear=[c for st in stages for c in st.collinear],
                    settings=dict(last.settings, free=list(dict.fromkeys(f for st in stages
                                                                           for f in st.settings["free"]))))
+
+
+def _current_params(shooting, model_wf, se: np.ndarray) -> list:
+    """The current's FittedParams of the ``shooting`` fit, with the weak-form values of ``model_wf`` and
+    standard errors ``se`` (95% interval +/- 1.96 se)."""
+    from ..sysid.fit import Z95
+
+    v = np.asarray(param_array(model_wf, "current", "v_c"), dtype=float).reshape(-1)
+    old = [p for p in shooting.params if p.effect == "current"]
+    return [replace(p, value=float(v[p.index[0]]), se=float(se[p.index[0]]),
+                    ci_low=float(v[p.index[0]] - Z95 * se[p.index[0]]),
+                    ci_high=float(v[p.index[0]] + Z95 * se[p.index[0]])) for p in old]
+
+
+def weak_form_nonlinear(model, trials: Sequence[Trial], effects: Sequence[str], *, window: float = WINDOW,
+                        device=None):
+    """(``model`` with its nonlinear effects ``effects`` (current, thruster_lag) set to their weak-form
+    estimates, {effect: standard errors}): each fitted by variable projection with the model's linear
+    effects (drag, added mass and the other linear vocabulary effects it has) solved for at every step,
+    from its present value -- the estimator the diagnosis refits a present effect with
+    (:func:`.candidates.fit_nonlinear`); standard errors cluster-robust, of the linearisation there."""
+    from .candidates import build_groups, fit_nonlinear
+    from .logs import noise_weights
+    from .select import Scorer
+
+    effects = [e for e in effects if model.has(e) and e in NONLINEAR_EFFECTS]
+    if not effects:
+        return model, {}
+    wf = WeakForm(list(trials), window)
+    sigma_att = attitude_noise(trials)
+    y = wf.residual(model, device=device)
+    sigma = noise_weights(wf, model, noise_levels(trials), sigma_att, y=y, device=device)
+    linear = [e.name for e in model.effects if e.name in VOCABULARY and FIT_SPECS[e.name].linear]
+    groups = build_groups(wf, model, effects=tuple(dict.fromkeys([*linear, *effects])), device=device,
+                          sigma_att=sigma_att)
+    columns = np.concatenate([groups[n].X for n in linear], axis=2) if linear else np.zeros(y.shape + (0,))
+    scorer = Scorer(y, sigma, wf.win)
+    out, se = model, {}
+    for name in effects:
+        g = groups[name]
+        theta, _ = fit_nonlinear(g, y, columns, 1.0 / sigma)  # leaves g linearised at theta
+        _, cov, _ = scorer.fit([*(groups[n] for n in linear), g])
+        se[name] = np.sqrt(np.maximum(np.diag(cov)[-g.size:], 0.0))
+        par = FIT_SPECS[name].params[0]
+        out = out.with_effect(name, **{par: np.reshape(theta, np.shape(param_array(model, name, par)))})
+    return out, se
 
 
 def _scalars(model, free: Sequence[str]) -> int:
