@@ -55,6 +55,29 @@ def test_weak_residual_of_the_generating_model_is_small():
     assert np.all(rel_missing > 5 * rel), rel_missing
 
 
+def test_heldout_energy_follows_the_columns_not_their_id():
+    """The scorer caches Gram matrices per set of column arrays; a column array made after an earlier one
+    was freed may get its id. Each held-out energy must be that of its own columns (numpy lstsq per fold;
+    the cache once returned a freed array's Gram for a new one, which made the thruster choice of
+    thruster_gain depend on the hash seed)."""
+    from corl_warp.diagnose.candidates import Group
+    from corl_warp.diagnose.select import Scorer
+
+    rng = np.random.default_rng(0)
+    n = 60
+    y = rng.normal(size=(n, 6))
+    folds = [(np.arange(n) % 3 != f, np.arange(n) % 3 == f) for f in range(3)]
+    scorer = Scorer(y, np.ones(6), None, fold_masks=folds)
+    g = Group("net_buoyancy", "missing", "delta_B", ["delta_B"], np.zeros(1), np.zeros((n, 6, 1)))
+    for k in range(40):
+        g.X = rng.normal(size=(n, 6, 1))  # the previous array is freed here
+        ref = 0.0
+        for train, test in folds:
+            beta = np.linalg.lstsq(g.X[train].reshape(-1, 1), y[train].reshape(-1), rcond=None)[0]
+            ref += float(np.sum((y[test] - g.X[test] @ beta) ** 2))
+        assert scorer.energy([g]) == pytest.approx(ref, rel=1e-9), k
+
+
 def test_lag_state_and_folds():
     rng = np.random.default_rng(0)
     target = rng.normal(size=(40, 6))
