@@ -61,6 +61,7 @@ def main(argv=None) -> int:
     wp.config.log_level = wp.LOG_WARNING
     from corl_warp.diagnose import add_effect, diagnose_logs
     from corl_warp.diagnose.synthetic import CASES, hidden_effect_case
+    from corl_warp.io.atomic import atomic_write_text
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=10, help="seeds per case (default 10)")
@@ -125,7 +126,7 @@ def main(argv=None) -> int:
     body = {"benchmark": "diagnosis_confusion", "platform": platform.platform(), "python": platform.python_version(),
             "warp": wp.__version__, "settings": vars(args), "summary": summary, "runs": runs,
             "table": "\n".join(lines)}
-    out.write_text(json.dumps(body, indent=2) + "\n")
+    atomic_write_text(out, json.dumps(body, indent=2) + "\n")
     print(f"wrote {out}")
     return 0
 
@@ -136,11 +137,16 @@ def tabulate(runs, cases, seeds, scale, add, seconds):
 
     from corl_warp.diagnose.synthetic import CASES
 
-    labels = [c for c in CASES if c != "none"] + ["-"]
+    from corl_warp.diagnose.candidates import VOCABULARY
+
+    hidden = [c for c in CASES if c != "none"]
+    # a column for every hidden effect, and for any other effect that came first somewhere (so that each row
+    # adds up to its runs)
+    labels = hidden + [c for c in VOCABULARY if c not in hidden and any(r["top"] == c for r in runs)] + ["-"]
     lines = ["", "confusion (rows: hidden effect; columns: top significant effect, '-' = nothing significant)"]
     short = {"quadratic_drag": "quad", "added_mass": "added_m", "current": "current", "net_buoyancy": "net_buoy",
              "cob_offset": "cob", "thruster_lag": "lag", "thruster_asymmetry": "asym", "coupled_drag": "coupled",
-             "-": "-"}
+             "thruster_gain": "gain", "polynomial_drag": "poly", "linear_drag": "lin_drag", "-": "-"}
     lines.append(f"{'hidden':<19}" + "".join(f"{short[c]:>9}" for c in labels) + f"{'first&sig':>11}")
     summary = {}
     for case in cases:

@@ -393,6 +393,26 @@ def test_cli_table_and_errors(tmp_path, capsys):
     assert "thrusters are not part of a wrench table" in capsys.readouterr().err
 
 
+def test_confusion_table_counts_every_run():
+    """A run whose top effect is not one of the hidden cases (a thruster gain) gets its own column: each
+    row of the confusion table adds up to its runs."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("diagnosis_confusion", Path(__file__).resolve().parents[1]
+                                                  / "benchmarks" / "diagnosis_confusion.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    runs = [{"case": "current", "top": t, "first_and_significant": t == "current", "clean": t == "-", "seconds": 1.0}
+            for t in ("current", "thruster_gain", "-")]
+    lines, summary = mod.tabulate(runs, ["current"], 3, 1.0, False, 3.0)
+    assert summary["current"]["counts"] == {**{c: 0 for c in summary["current"]["counts"]}, "current": 1,
+                                            "thruster_gain": 1, "-": 1}
+    head = next(ln for ln in lines if ln.startswith("hidden"))
+    row = next(ln for ln in lines if ln.startswith("current"))
+    columns = head.split()[1:-1]
+    assert "gain" in columns and sum(int(v) for v in row.split()[1:1 + len(columns)]) == 3
+
+
 def test_confusion_benchmark_default_suite_runs_and_writes_its_table(tmp_path):
     """benchmarks/diagnosis_confusion.py's default (single-effect) suite, one case and seed: it runs to the
     end and its JSON records the planted effect found first and significant."""

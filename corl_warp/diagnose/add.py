@@ -205,8 +205,8 @@ def weak_form_nonlinear(model, trials: Sequence[Trial], effects: Sequence[str], 
     """(``model`` with its nonlinear effects ``effects`` (current, thruster_lag) set to their weak-form
     estimates, {effect: standard errors}): each fitted by variable projection with the model's linear
     effects (drag, added mass and the other linear vocabulary effects it has) solved for at every step,
-    from its present value -- the estimator the diagnosis refits a present effect with
-    (:func:`.candidates.fit_nonlinear`); standard errors cluster-robust, of the linearisation there."""
+    from its present value, by the diagnosis' nonlinear estimator (:func:`.candidates.fit_nonlinear`);
+    standard errors cluster-robust, of the linearisation there."""
     from .candidates import build_groups, fit_nonlinear
     from .logs import noise_weights
     from .select import Scorer
