@@ -7,9 +7,10 @@ on CUDA), torch's fused Adam and a cap on the action std.
 - The update is rsl-rl's PPO update (its mini-batch generator, actor and critic calls, clipped
   surrogate, value loss, entropy bonus, gradient-norm clips and adaptive-KL learning rate), with
   the learning rate kept in a device tensor and the losses summed on the device, so that nothing in
-  it waits for the host: on CUDA (``cuda_graph``, default on) all epochs and mini-batches of an
-  iteration are captured once in a CUDA graph (rsl-rl's ``CudaGraphCallable``) and replayed; on the
-  CPU the same code runs eagerly and gives rsl-rl's own update (``tests/test_train_rsl_rl.py``).
+  it waits for the host: with ``cuda_graph`` (on CUDA, opt-in: its capture fails on CUDA at present,
+  see below) all epochs and mini-batches of an iteration are captured once in a CUDA graph (rsl-rl's
+  ``CudaGraphCallable``) and replayed; otherwise, and on the CPU, the same code runs eagerly and gives
+  rsl-rl's own update (``tests/test_train_rsl_rl.py``).
   rsl-rl's RND and symmetry extensions and recurrent models use rsl-rl's update as it is.
 
 - ``fused_adam`` (default: on CUDA): the same Adam update rule as torch's fused kernel, one launch
@@ -51,8 +52,8 @@ class PosePPO(PPO):
             ``optimizer="adam"`` is swapped.
         std_cap: None, or ``{"final_std", "start", "end", "updates"}`` (fractions of ``updates``,
             the number of updates the schedule spans).
-        cuda_graph: capture the update in a CUDA graph (None: on CUDA, where the optimizer can be
-            captured). False on CUDA runs the same update eagerly.
+        cuda_graph: capture the update in a CUDA graph (needs CUDA and a capturable optimizer; None:
+            off, because the capture fails on CUDA at present: an H100 run of tests/gpu, 2026-12-22).
     """
 
     def __init__(self, actor, critic, storage, *, fused_adam: bool | None = None, std_cap: dict | None = None,
@@ -69,7 +70,10 @@ class PosePPO(PPO):
         self.device_update = not (self.rnd or self.symmetry or self.actor.is_recurrent or self.critic.is_recurrent)
         capturable = all("capturable" in g for g in self.optimizer.param_groups)
         if cuda_graph is None:
-            cuda_graph = on_cuda and self.device_update and capturable
+            # off unless asked for: on an H100 (2026-12-22) capturing the update failed inside rsl-rl's
+            # mini-batch generator (its randperm) and left torch's CUDA generator unusable for the rest of
+            # the process (tests/gpu/test_cuda_training.py); the eager update is the measured GPU path
+            cuda_graph = False
         if cuda_graph and not (on_cuda and self.device_update and capturable):
             raise InputError("cuda_graph needs a CUDA device, a capturable optimizer (adam, adamw) and "
                              "feed-forward PPO without RND or symmetry")
