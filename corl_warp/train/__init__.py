@@ -9,9 +9,9 @@
   ``main_job_config`` is what the main job and the study's cells train with.
 - :mod:`corl_warp.train.runner`: :func:`train`, with :class:`PoseRunner` (rsl-rl's ``OnPolicyRunner``).
 - :mod:`corl_warp.train.collect`: :class:`~corl_warp.train.collect.Rollout`, an iteration's rollout
-  (one CUDA graph on CUDA).
+  (one CUDA graph on CUDA when ``ppo.cuda_graph``, opt-in).
 - :mod:`corl_warp.train.ppo`: :class:`PosePPO` (rsl-rl's PPO on the device alone, one CUDA graph on
-  CUDA; fused Adam, action-std cap).
+  CUDA when asked for; fused Adam, action-std cap).
 - :mod:`corl_warp.train.logger`: :class:`IterationLogger` (one line per iteration, per-episode figures).
 - :mod:`corl_warp.train.distributed`: several processes under torchrun (ranks, devices, seeds, the
   process group: gloo on the CPU, NCCL on GPUs).

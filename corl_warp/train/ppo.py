@@ -1,5 +1,5 @@
 """rsl-rl 6's PPO with what the pose task adds: an update that runs on the device alone (one CUDA graph
-on CUDA), torch's fused Adam and a cap on the action std.
+on CUDA, opt-in), torch's fused Adam and a cap on the action std.
 
 :class:`PosePPO` is named in rsl-rl's config as ``"corl_warp.train.ppo:PosePPO"``
 (:func:`~corl_warp.train.config.ppo_train_cfg`).
