@@ -6,8 +6,9 @@ whose algorithm is :class:`~corl_warp.train.ppo.PosePPO` (named in the config, r
 it), whose rollout is :class:`~corl_warp.train.collect.Rollout` (with PosePPO's update, one CUDA
 graph each per iteration on CUDA with ``ppo.cuda_graph``, opt-in), whose logger is
 :class:`~corl_warp.train.logger.IterationLogger` (one line per iteration, per-episode figures in
-TensorBoard), whose checkpoints are written atomically and whose resume loads weights only. The settings are :class:`~corl_warp.train.config.TrainConfig`'s, made into
-rsl-rl's dict by :func:`~corl_warp.train.config.ppo_train_cfg`.
+TensorBoard), whose checkpoints are written atomically and whose resume loads weights only. The
+settings are :class:`~corl_warp.train.config.TrainConfig`'s, made into rsl-rl's dict by
+:func:`~corl_warp.train.config.ppo_train_cfg`.
 
 The output folder holds TensorBoard logs, ``model_<it>.pt`` checkpoints, ``model.toml`` (the
 model trained on), ``config.json`` and, at the end, ``exported/policy.pt`` (TorchScript) and
