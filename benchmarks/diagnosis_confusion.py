@@ -135,9 +135,8 @@ def tabulate(runs, cases, seeds, scale, add, seconds):
     """(lines of the confusion table, summary per case) from the runs."""
     import numpy as np
 
-    from corl_warp.diagnose.synthetic import CASES
-
     from corl_warp.diagnose.candidates import VOCABULARY
+    from corl_warp.diagnose.synthetic import CASES
 
     hidden = [c for c in CASES if c != "none"]
     # a column for every hidden effect, and for any other effect that came first somewhere (so that each row

@@ -155,7 +155,6 @@ def fit_effect(model, trials: Sequence[Trial], effect: str, *, refit: bool = Tru
         if nuis:
             stages.append(fit_model(stages[-1].model, None, nuis, **weak))
     joint = [f for f in dict.fromkeys([spec, *nuis, *others]) if f not in JOINT_EXCLUDED]
-    current, lin = None, []
     if len(stages) > 1 and _scalars(stages[-1].model, joint) <= JOINT_MAX:
         # nonlinear and linear parameters together: the stages above alternate between two correlated sets
         # (a lag and the added mass both delay the response) and stop short of the joint optimum
@@ -166,7 +165,8 @@ def fit_effect(model, trials: Sequence[Trial], effect: str, *, refit: bool = Tru
         if "current" in joint:
             model_wf, se = weak_form_nonlinear(stages[-1].model, trials, ["current"], window=window, device=device)
             current = _current_params(stages[-1], model_wf, se["current"])
-            stages[-1] = replace(stages[-1], model=model_wf)
+            stages.append(replace(stages[-1], model=model_wf, params=current, warnings=[], collinear=[],
+                                  method="weak-form variable projection (current)"))
         lin = [f for f in dict.fromkeys([spec, *nuis]) if FIT_SPECS[f.partition(".")[0]].linear]
         if lin:
             stages.append(fit_model(stages[-1].model, None, lin, **weak))
@@ -177,11 +177,7 @@ def fit_effect(model, trials: Sequence[Trial], effect: str, *, refit: bool = Tru
     for st in stages:  # the last estimate of every parameter
         for prm in st.params:
             params[prm.name] = prm
-    methods = [st.method for st in stages]
-    if current:
-        params.update((prm.name, prm) for prm in current)
-        methods.insert(len(methods) - 1 if lin else len(methods), "weak-form variable projection (current)")
-    return replace(last, params=list(params.values()), method=", then ".join(methods),
+    return replace(last, params=list(params.values()), method=", then ".join(st.method for st in stages),
                    warnings=[w for st in stages for w in st.warnings],
                    collinear=[c for st in stages for c in st.collinear],
                    settings=dict(last.settings, free=list(dict.fromkeys(f for st in stages
@@ -236,8 +232,6 @@ def weak_form_nonlinear(model, trials: Sequence[Trial], effects: Sequence[str], 
 
 def _scalars(model, free: Sequence[str]) -> int:
     """The number of scalar coefficients of the free parameters (``EFFECT`` or ``EFFECT.PARAM``) on ``model``."""
-    from ..sysid.regressors import param_array
-
     n = 0
     for f in free:
         eff, _, par = f.partition(".")

@@ -128,7 +128,7 @@ class Scorer:
         # that an id cannot be reused by a new array (with other columns) while the entry exists
         key = tuple(id(g.X) for g in groups)
         cached = self._gram.get(key)
-        if cached is None or cached[0] != X.shape or any(a is not g.X for a, g in zip(cached[2], groups)):
+        if cached is None or cached[0] != X.shape:
             cached = (X.shape, [None] * len(self.folds), tuple(g.X for g in groups))
         lo, hi = self._bounds(groups)
         for f, (train, test) in enumerate(self.folds):
