@@ -9,7 +9,7 @@
   ``main_job_config`` is what the main job and the study's cells train with.
 - :mod:`corl_warp.train.runner`: :func:`train`, with :class:`PoseRunner` (rsl-rl's ``OnPolicyRunner``).
 - :mod:`corl_warp.train.collect`: :class:`~corl_warp.train.collect.Rollout`, an iteration's rollout
-  (one CUDA graph on CUDA when ``ppo.cuda_graph``, opt-in).
+  (one CUDA graph on CUDA, ``ppo.cuda_graph``).
 - :mod:`corl_warp.train.ppo`: :class:`PosePPO` (rsl-rl's PPO on the device alone, one CUDA graph on
   CUDA when asked for; fused Adam, action-std cap).
 - :mod:`corl_warp.train.logger`: :class:`IterationLogger` (one line per iteration, per-episode figures).

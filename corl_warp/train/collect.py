@@ -13,7 +13,8 @@ On CUDA the first ``warmup`` rollouts run eagerly on a side stream (lazy allocat
 the storage's first writes), the next one is captured and every later one replays the graph: one
 launch for the whole rollout instead of thousands. The graph reads the networks' parameters and the
 environment's buffers where they are, so it stays valid across updates and checkpoint loads (which
-copy in place) for the life of the runner. If the capture fails, a warning says why and the run goes
+copy in place) for the life of the runner. If the capture fails, a warning says why, torch's generator is taken
+out of the failed capture's mode (:func:`~corl_warp.train.graphs.recover_generator`) and the run goes
 on with the same rollout run eagerly.
 """
 
@@ -26,6 +27,7 @@ import warp as wp
 from rsl_rl.utils import find_nonfinite, raise_if_nonfinite
 
 from ..errors import first_line
+from .graphs import recover_generator
 
 __all__ = ["Rollout"]
 
@@ -104,6 +106,7 @@ class Rollout:
         warnings.warn(f"the rollout could not be captured in a CUDA graph ({self.failure[:300]}); "
                       "training goes on with the same rollout run eagerly", RuntimeWarning, stacklevel=3)
         self.cuda_graph, self.graph = False, None
+        recover_generator(self.device)
         self.alg.storage.clear()
 
     def _capture(self) -> None:

@@ -1,5 +1,5 @@
 """rsl-rl 6's PPO with what the pose task adds: an update that runs on the device alone (one CUDA graph
-on CUDA, opt-in), torch's fused Adam and a cap on the action std.
+on CUDA), torch's fused Adam and a cap on the action std.
 
 :class:`PosePPO` is named in rsl-rl's config as ``"corl_warp.train.ppo:PosePPO"``
 (:func:`~corl_warp.train.config.ppo_train_cfg`).
@@ -7,10 +7,15 @@ on CUDA, opt-in), torch's fused Adam and a cap on the action std.
 - The update is rsl-rl's PPO update (its mini-batch generator, actor and critic calls, clipped
   surrogate, value loss, entropy bonus, gradient-norm clips and adaptive-KL learning rate), with
   the learning rate kept in a device tensor and the losses summed on the device, so that nothing in
-  it waits for the host: with ``cuda_graph`` (on CUDA, opt-in: its capture fails on CUDA at present,
-  see below) all epochs and mini-batches of an iteration are captured once in a CUDA graph (rsl-rl's
-  ``CudaGraphCallable``) and replayed; otherwise, and on the CPU, the same code runs eagerly and gives
-  rsl-rl's own update (``tests/test_train_rsl_rl.py``).
+  it waits for the host: with ``cuda_graph`` (default on CUDA) all epochs and mini-batches of an
+  iteration are captured once in a CUDA graph (rsl-rl's ``CudaGraphCallable``) and replayed; otherwise,
+  and on the CPU, the same code runs eagerly and gives rsl-rl's own update
+  (``tests/test_train_rsl_rl.py``). The mini-batch permutation is rsl-rl's ``randperm`` drawn before
+  the graph runs, into a buffer the graph reads (CUDA computes a small randperm on the host, which a
+  graph cannot record); ``tests/test_capture_ready.py`` checks on the CPU that the captured code reads
+  nothing back to the host. A capture that fails anyway is reported in a warning and the update runs
+  eagerly from then on, torch's generator taken out of the failed capture's mode
+  (:func:`~corl_warp.train.graphs.recover_generator`).
   rsl-rl's RND and symmetry extensions and recurrent models use rsl-rl's update as it is.
 
 - ``fused_adam`` (default: on CUDA): the same Adam update rule as torch's fused kernel, one launch
@@ -33,6 +38,7 @@ from rsl_rl.algorithms import PPO
 from rsl_rl.utils import CudaGraphCallable
 
 from ..errors import InputError, first_line
+from .graphs import recover_generator
 
 __all__ = ["PosePPO", "std_cap_bound"]
 
@@ -53,7 +59,7 @@ class PosePPO(PPO):
         std_cap: None, or ``{"final_std", "start", "end", "updates"}`` (fractions of ``updates``,
             the number of updates the schedule spans).
         cuda_graph: capture the update in a CUDA graph (needs CUDA and a capturable optimizer; None:
-            off, because the capture fails on CUDA at present: an H100 run of tests/gpu, 2026-12-22).
+            where it can be, i.e. on CUDA with feed-forward PPO and Adam/AdamW).
     """
 
     def __init__(self, actor, critic, storage, *, fused_adam: bool | None = None, std_cap: dict | None = None,
@@ -69,11 +75,8 @@ class PosePPO(PPO):
         # the update of this class (device-only) serves plain feed-forward PPO; the rest is rsl-rl's own
         self.device_update = not (self.rnd or self.symmetry or self.actor.is_recurrent or self.critic.is_recurrent)
         capturable = all("capturable" in g for g in self.optimizer.param_groups)
-        if cuda_graph is None:
-            # off unless asked for: on an H100 (2026-12-22) capturing the update failed inside rsl-rl's
-            # mini-batch generator (its randperm) and left torch's CUDA generator unusable for the rest of
-            # the process (tests/gpu/test_cuda_training.py); the eager update is the measured GPU path
-            cuda_graph = False
+        if cuda_graph is None:  # on where it can be (a capture that fails falls back to the eager update)
+            cuda_graph = on_cuda and self.device_update and capturable
         if cuda_graph and not (on_cuda and self.device_update and capturable):
             raise InputError("cuda_graph needs a CUDA device, a capturable optimizer (adam, adamw) and "
                              "feed-forward PPO without RND or symmetry")
@@ -83,6 +86,7 @@ class PosePPO(PPO):
         self._lr_opt = None  # the optimizer's tensor learning rate when captured (float32, updated in the graph)
         self._update_graph = None
         self._advantages = None  # the advantages' buffer (compute_returns)
+        self._order = None  # the mini-batch permutation's buffer (_draw_order)
         if self.cuda_graph:
             self._capturable_optimizer()
         self.num_updates = 0  # updates run by this object (the std cap's clock)
@@ -136,7 +140,7 @@ class PosePPO(PPO):
         """All epochs and mini-batches of one update, on the device; the summed losses (tensors)."""
         totals = {key: torch.zeros((), device=self.device) for key in ("value", "surrogate", "entropy")}
         adaptive = self.desired_kl is not None and self.schedule == "adaptive"
-        for batch in self.storage.mini_batch_generator(self.num_mini_batches, self.num_learning_epochs):
+        for batch in self._mini_batches():
             if self.normalize_advantage_per_mini_batch and batch.advantages.numel() > 1:
                 with torch.no_grad():
                     batch.advantages = (batch.advantages - batch.advantages.mean()) / (batch.advantages.std() + 1e-8)
@@ -181,8 +185,38 @@ class PosePPO(PPO):
         totals["std"] = self.actor.output_std.mean().detach().float()  # the std this update used
         return totals
 
+    def _draw_order(self) -> None:
+        """rsl-rl's mini-batch permutation (its ``randperm`` call, on the default generator) drawn into one
+        buffer, outside any capture: on CUDA a randperm of fewer than 30,000 elements is computed on the host
+        and copied, which a CUDA graph cannot record; the captured update reads the buffer."""
+        st = self.storage
+        n = st.num_envs * st.num_transitions_per_env
+        if self._order is None or self._order.numel() != n:
+            with torch.inference_mode(False):
+                self._order = torch.empty(n, dtype=torch.long, device=self.device)
+        torch.randperm(n, device=self.device, out=self._order)
+
+    def _mini_batches(self):
+        """rsl-rl's ``mini_batch_generator`` (flat, shuffled mini-batches for ``num_learning_epochs`` epochs)
+        over the permutation in ``self._order``: the same batches as rsl-rl's after the same seed."""
+        st, m = self.storage, self.num_mini_batches
+        n = self._order.numel()
+        if not 1 <= m <= n:
+            raise InputError(f"num_mini_batches must be between 1 and the rollout batch size {n}, got {m}")
+        flat = {k: getattr(st, k).flatten(0, 1)
+                for k in ("observations", "actions", "values", "returns", "actions_log_prob", "advantages")}
+        dist = tuple(p.flatten(0, 1) for p in st.distribution_params)
+        for _ in range(self.num_learning_epochs):
+            for i in range(m):
+                idx = self._order[i * n // m:(i + 1) * n // m]
+                yield st.Batch(observations=flat["observations"][idx], actions=flat["actions"][idx],
+                               values=flat["values"][idx], advantages=flat["advantages"][idx],
+                               returns=flat["returns"][idx], old_actions_log_prob=flat["actions_log_prob"][idx],
+                               old_distribution_params=tuple(p[idx] for p in dist))
+
     def _device_update(self) -> tuple[dict[str, float], dict[str, float]]:
         totals = None
+        self._draw_order()
         if self.cuda_graph:
             if self._update_graph is None:
                 self._update_graph = CudaGraphCallable(self._run_updates, self.device)
@@ -196,6 +230,7 @@ class PosePPO(PPO):
                               f"{first_line(e)[:300]}); training goes on with the same update run eagerly",
                               RuntimeWarning, stacklevel=2)
                 self.cuda_graph, self._update_graph = False, None
+                recover_generator(self.device)
         if totals is None:
             totals = self._run_updates()
         keys = list(totals)

@@ -4,7 +4,7 @@
 :class:`~corl_warp.train.env.AUVPoseEnv` and a :class:`PoseRunner`: rsl-rl's ``OnPolicyRunner``
 whose algorithm is :class:`~corl_warp.train.ppo.PosePPO` (named in the config, rsl-rl resolves
 it), whose rollout is :class:`~corl_warp.train.collect.Rollout` (with PosePPO's update, one CUDA
-graph each per iteration on CUDA with ``ppo.cuda_graph``, opt-in), whose logger is
+graph each per iteration on CUDA, ``ppo.cuda_graph``), whose logger is
 :class:`~corl_warp.train.logger.IterationLogger` (one line per iteration, per-episode figures in
 TensorBoard), whose checkpoints are written atomically and whose resume loads weights only. The
 settings are :class:`~corl_warp.train.config.TrainConfig`'s, made into rsl-rl's dict by

@@ -126,3 +126,28 @@ def test_training_with_captured_iterations_follows_the_eager_training(tmp_path):
         assert b["learning_rate"] == pytest.approx(a["learning_rate"], rel=1e-3), a["it"]
     # every replayed step advanced the device's seed counter (one reset, then 24 steps per iteration)
     assert counters[8:] == [1 + 24 * (k + 1) for k in range(8)]
+
+
+def test_a_failed_capture_leaves_the_generator_usable():
+    """A capture that fails (here: a host read inside it) leaves torch's CUDA generator in capture mode;
+    recover_generator takes it out, and seeded draws are reproducible again."""
+    from corl_warp.train.graphs import recover_generator
+
+    x = torch.ones(3, device=DEV)
+    graph = torch.cuda.CUDAGraph()
+    with pytest.raises(Exception):  # noqa: B017, PT011 - torch raises RuntimeError or AcceleratorError
+        with torch.cuda.graph(graph):
+            torch.randn(3, device=DEV)
+            float(x.sum())  # not capturable: a read back to the host
+    try:
+        torch.randn(3, device=DEV)
+        broken = False
+    except RuntimeError:
+        broken = True
+    print(f"\ngenerator unusable after the failed capture, before recovery: {broken}")
+    recover_generator(DEV)
+    torch.manual_seed(3)
+    a = torch.randn(1000, device=DEV)
+    torch.manual_seed(3)
+    b = torch.randn(1000, device=DEV)
+    assert torch.equal(a, b) and torch.isfinite(a).all() and float(a.std()) == pytest.approx(1.0, abs=0.15)
