@@ -2,9 +2,10 @@
 
 A capture fails at the first operation that needs the host: a tensor read back (``.item()``,
 ``float(t)``, ``bool(t)``, ``nonzero``, boolean-mask indexing), a ``randperm`` (CUDA computes one of
-fewer than 30,000 elements on the host), a Warp array copied to or from numpy, a synchronisation.
-An H100 run found the first of these only after the capture had failed; these tests find them on the
-CPU: the captured update's body (:meth:`PosePPO._run_updates`, with the capturable optimizer the
+fewer than 30,000 elements on the host), ``torch.normal`` with a tensor std (its CUDA kernel checks
+``std >= 0`` on the host), a Warp array copied to or from numpy, a synchronisation. H100 runs found
+the randperm and the normal only after the captures had failed; these tests find such operations on
+the CPU: the captured update's body (:meth:`PosePPO._run_updates`, with the capturable optimizer the
 captured configuration uses) and the captured rollout's (:meth:`Rollout._collect` on the pose env)
 run under torch's dispatch tracer and with Warp's host copies recorded, and must do none of them.
 """
@@ -30,7 +31,10 @@ from test_train_rsl_rl import STEPS, StubEnv, _manual_rollout, build_alg
 # the aten operators that read a tensor back to the host or compute on it (overload names stripped)
 HOST_OPS = {"_local_scalar_dense", "item", "is_nonzero", "nonzero", "nonzero_static", "equal", "allclose",
             "masked_select", "_unique2", "unique_dim", "unique_consecutive", "randperm", "repeat_interleave",
-            "_assert_async", "_assert_scalar"}
+            "_assert_async", "_assert_scalar", "multinomial", "bincount", "histc"}
+# overloads whose CUDA kernel checks a tensor argument on the host: normal with a tensor std (std >= 0)
+HOST_OVERLOADS = {"aten.normal.Tensor_Tensor", "aten.normal.float_Tensor", "aten.normal.Tensor_Tensor_out",
+                  "aten.normal.float_Tensor_out"}
 
 
 class HostAudit(TorchDispatchMode):
@@ -49,7 +53,7 @@ class HostAudit(TorchDispatchMode):
 
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
         name = func.__name__.split(".")[0]
-        if name in HOST_OPS:
+        if name in HOST_OPS or str(func) in HOST_OVERLOADS:
             self._record(f"torch {func}")
         elif name in ("index", "index_put", "index_put_") and any(  # a boolean mask: a nonzero inside
                 isinstance(i, torch.Tensor) and i.dtype == torch.bool for i in (args[1] or ())):
@@ -80,15 +84,17 @@ class HostAudit(TorchDispatchMode):
 
 
 def test_the_audit_finds_host_reads():
-    """The audit's own check: it sees an ``.item()``, a mask index, a randperm and a Warp numpy copy."""
+    """The audit's own check: it sees an ``.item()``, a mask index, a randperm, a Warp numpy copy and a
+    tensor-std normal."""
     x = torch.arange(6.0)
     with HostAudit() as audit:
         float(x.sum())
         _ = x[x > 2]
         torch.randperm(5)
         wp.zeros(3, device="cpu").numpy()
+        torch.normal(x, x + 1.0)
     kinds = " ".join(audit.found)
-    for op in ("_local_scalar_dense", "boolean mask", "randperm", "warp numpy"):
+    for op in ("_local_scalar_dense", "boolean mask", "randperm", "warp numpy", "normal.Tensor_Tensor"):
         assert op in kinds, (op, audit.found)
 
 
@@ -127,3 +133,31 @@ def test_captured_rollout_reads_nothing_back(model_file):
         rollout._collect()
     assert audit.found == [], "\n".join(audit.found)
     assert alg.storage.step == STEPS and torch.isfinite(alg.storage.returns).all()
+
+
+def test_capturable_gaussian_samples_rsl_rls_numbers():
+    """The actor's distribution draws what rsl-rl's GaussianDistribution draws, bit for bit, on the same
+    generator state (its log-probabilities, entropy and KL are rsl-rl's own code)."""
+    from rsl_rl.modules.distribution import GaussianDistribution
+
+    from corl_warp.train.distribution import CapturableGaussian
+
+    for n in (1, 37, 4096):
+        ref, ours = GaussianDistribution(6, init_std=0.7), CapturableGaussian(6, init_std=0.7)
+        with torch.no_grad():
+            ref.std_param.copy_(torch.linspace(0.2, 1.5, 6))
+            ours.std_param.copy_(ref.std_param)
+        mean = torch.randn(n, 6, generator=torch.Generator().manual_seed(n))
+        ref.update(mean)
+        ours.update(mean)
+        torch.manual_seed(11)
+        a = ref.sample()
+        torch.manual_seed(11)
+        with HostAudit() as audit:
+            b = ours.sample()
+        assert torch.equal(a, b) and audit.found == []
+        assert torch.equal(ours.log_prob(b), ref.log_prob(a))
+    big = CapturableGaussian(1, init_std=2.0)
+    big.update(torch.full((200_000, 1), 3.0))
+    x = big.sample()
+    assert float(x.mean()) == pytest.approx(3.0, abs=0.02) and float(x.std()) == pytest.approx(2.0, abs=0.02)

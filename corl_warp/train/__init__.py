@@ -12,6 +12,9 @@
   (one CUDA graph on CUDA, ``ppo.cuda_graph``).
 - :mod:`corl_warp.train.ppo`: :class:`PosePPO` (rsl-rl's PPO on the device alone, one CUDA graph on
   CUDA when asked for; fused Adam, action-std cap).
+- :mod:`corl_warp.train.distribution`: :class:`CapturableGaussian`, rsl-rl's Gaussian action
+  distribution with a sample a CUDA graph can record.
+- :mod:`corl_warp.train.graphs`: ``recover_generator`` after a failed CUDA graph capture.
 - :mod:`corl_warp.train.logger`: :class:`IterationLogger` (one line per iteration, per-episode figures).
 - :mod:`corl_warp.train.distributed`: several processes under torchrun (ranks, devices, seeds, the
   process group: gloo on the CPU, NCCL on GPUs).

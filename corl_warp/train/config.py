@@ -223,7 +223,7 @@ def ppo_train_cfg(cfg: TrainConfig) -> dict:
         "actor": {
             "class_name": "MLPModel", "hidden_dims": hidden, "activation": str(pol.activation),
             "obs_normalization": bool(pol.obs_normalization),
-            "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": float(pol.init_std),
+            "distribution_cfg": {"class_name": "corl_warp.train.distribution:CapturableGaussian", "init_std": float(pol.init_std),
                                  "std_type": "scalar"},
         },
         "critic": {"class_name": "MLPModel", "hidden_dims": hidden, "activation": str(pol.activation),
