@@ -138,7 +138,7 @@ def run_seed(args, job, example, seed: int, say=print) -> dict:
     ranks = ranks_from_env()
     device = rank_device(args.device, ranks)
     if args.sdm_mode == "auto":
-        model, _ = example.sdm_model(Path(args.model), device)
+        model, _ = example.sdm_model(Path(args.model))
     else:
         model = load_model(args.model)
         model = model.with_effect("sdm", **dict(model.effect("sdm").to_toml_values(), mode=args.sdm_mode))

@@ -24,9 +24,9 @@ validation whose success reaches ``--stop-at`` (95%); ``--no-early-stop`` trains
 
 and prints where they are. One progress line per PPO iteration.
 
-On the CPU the SDM runs in its ``baked`` mode: each of its two MLPs tabulated once on a 64^3
-grid over its training range and interpolated trilinearly - a faster evaluation of the same SDM
-(``mode = "baked"`` in the written ``model.toml``). On CUDA the fused MLP kernel is used.
+The SDM runs in its ``baked`` mode (on the CPU and on CUDA): each of its two MLPs tabulated once on
+a 64^3 grid over its training range and interpolated trilinearly - a faster evaluation of the same
+SDM (``mode = "baked"`` in the written ``model.toml``; a model file that names another mode keeps it).
 
 The settings (``corl_warp.train.config.main_job_config``) keep the paper's PPO (5 learning epochs, 4 mini-batches,
 adaptive-KL schedule, initial learning rate 5e-4, gamma 0.99) and its balanced reward, and set
@@ -74,8 +74,8 @@ VALIDATION_EPISODES = 100
 VALIDATION_SEED_OFFSET = 10_000  # the validation episodes: seed + this, never the held-out ones
 
 
-def sdm_model(path: Path, device: str):
-    """The SDM model; on the CPU with its sdm effect switched to the baked grid (same SDM, faster)."""
+def sdm_model(path: Path):
+    """The SDM model, its sdm effect (mode auto) switched to the baked grid (same SDM, faster)."""
     from corl_warp.errors import InputError
     from corl_warp.model import load_model
 
@@ -84,9 +84,9 @@ def sdm_model(path: Path, device: str):
     except InputError as e:
         raise SystemExit(f"error: {e}\n(the SDM weights come from scripts/make_reference_data.sh or "
                          "`corl-warp sdm train`; --model FILE trains on another model)") from None
-    from corl_warp.effects.sdm import baked_on_cpu
+    from corl_warp.effects.sdm import baked_for_training
 
-    model, grid = baked_on_cpu(model, device)
+    model, grid = baked_for_training(model)
     note = None if grid is None else (f"SDM evaluated in baked mode (each MLP tabulated on a {grid}^3 grid over its "
                                       "training range, trilinear): a faster evaluation of the same SDM")
     return model, note
@@ -127,7 +127,7 @@ def main(argv=None) -> int:
     device = resolve_device(args.device)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    model, note = sdm_model(Path(args.model), device)
+    model, note = sdm_model(Path(args.model))
     model.save(out / "model.toml")
     print(f"model: {args.model} ({', '.join(model.effect_names)}) -> {out / 'model.toml'}")
     if note:

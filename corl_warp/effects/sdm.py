@@ -29,7 +29,7 @@ from .sdm_baked import baked_grids, count_out_of_range, eval_sdm_baked
 from .sdm_mlp import PRECISIONS, SDMLaunch, eval_sdm_mlp, make_mlp_tile_kernel, stacked_weights
 from .sdm_torch import torch_layers, torch_mlp
 
-__all__ = ["SDM", "SDMLaunch", "eval_sdm_inputs", "eval_sdm_outputs", "baked_on_cpu"]
+__all__ = ["SDM", "SDMLaunch", "eval_sdm_inputs", "eval_sdm_outputs", "baked_for_training"]
 
 
 @wp.kernel
@@ -183,12 +183,13 @@ class SDM(Effect):
         return {"linear": int(c[0]), "angular": int(c[1])}
 
 
-def baked_on_cpu(model, device: str):
-    """``model`` with its ``sdm`` effect in ``baked`` mode where ``device`` is not CUDA (the same SDM, each MLP
-    tabulated on its grid and interpolated: ~200x faster on the CPU), else ``model``; and the grid size when
-    it was switched (None otherwise)."""
+def baked_for_training(model):
+    """``model`` with an ``sdm`` effect of mode ``auto`` switched to its ``baked`` grid (the same SDM, each MLP
+    tabulated on its grid and interpolated: 0.3% of the SDM's own error against its data at 64^3, ~200x
+    faster than the MLP on the CPU and 50-270x on a GPU), on every device, and the grid size when it was
+    switched; an explicit mode (``mlp``, ``torch``, ``baked``) is kept, as is a model without an SDM (grid None)."""
     sdm = model.effect("sdm")
-    if sdm is None or str(device).startswith("cuda") or sdm.values.get("mode") == "baked":
+    if sdm is None or sdm.values.get("mode", "auto") != "auto":
         return model, None
     values = dict(sdm.to_toml_values(), mode="baked")
     return model.with_effect("sdm", **values), int(values.get("grid", 64))

@@ -226,8 +226,8 @@ def _run_cell(cell: Cell, settings: StudySettings, cdir: Path, print_fn) -> dict
         torch.set_num_threads(max(1, (os.cpu_count() or 1) // _jobs(settings, device)))
     recipe = _recipe(settings, device)
     model_path = settings.models[cell.drag]
-    model = training_model(model_path, device)
-    plant = training_model(settings.plant, device)
+    model = training_model(model_path)
+    plant = training_model(settings.plant)
     tol = success_tolerances(cell.reward)
     print_fn(f"cell {cell.name}: model {model_path} ({', '.join(model.effect_names)}), plant {settings.plant}, "
              f"{device}, {recipe.envs} worlds, at most {recipe.iterations} iterations")

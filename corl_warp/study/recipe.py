@@ -89,7 +89,7 @@ class Recipe:
 # a cell that has not plateaued by then trains on to at most 1100.
 CPU_RECIPE = Recipe(envs=1024, iterations=700, max_iterations=1100, desired_kl=0.02, eval_episodes=200)
 # GPU: the paper's 10,000 worlds; the 700-iteration plan with a KL target of 0.02 reached 90% held-out
-# success at iteration 550 on an H100 (102 s; docs/performance.md)
+# success at iterations 500-550 on an H100 (seeds 0-2, 17-23 s with the captured iteration; docs/performance.md)
 GPU_RECIPE = Recipe(envs=10_000, iterations=700, max_iterations=1000, desired_kl=0.02, eval_episodes=500,
                     plateau=Plateau(validate_every=25, episodes=500))
 
@@ -148,14 +148,15 @@ def resolve_study_model(name: str) -> str:
     return STUDY_MODELS.get(str(name), str(name))
 
 
-def training_model(path: str, device: str):
-    """The model in ``path`` (InputError naming the file and line if it does not load); on the CPU an
-    ``sdm`` effect is switched to its baked grid (the same SDM, ~200x faster to evaluate)."""
+def training_model(path: str):
+    """The model in ``path`` (InputError naming the file and line if it does not load), an ``sdm`` effect
+    of mode ``auto`` switched to its baked grid (the same SDM, 50-270x faster to evaluate;
+    :func:`~corl_warp.effects.sdm.baked_for_training`)."""
     from ..assets import resolve_asset
-    from ..effects.sdm import baked_on_cpu
+    from ..effects.sdm import baked_for_training
     from ..model import load_model
 
-    return baked_on_cpu(load_model(resolve_asset(resolve_study_model(path))), device)[0]
+    return baked_for_training(load_model(resolve_asset(resolve_study_model(path))))[0]
 
 
 def check_recipe(recipe: Recipe) -> None:
