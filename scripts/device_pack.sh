@@ -39,9 +39,10 @@ rm -rf "$work/site/newton/tests" "$work/site/newton/examples"
 find "$work/site" -name __pycache__ -type d -prune -exec rm -rf {} +
 tar -C "$work/site" -cf - . | xz -T2 -9e > "$work/site.tar.xz"
 rm -rf "$dest"/s[0-9]*
-# each call carries one chunk beside the tracked tree: a chunk takes what the 64 MiB of a call leaves (1 MiB spare)
+# each call carries one chunk beside the tracked tree: a chunk takes what the 64 MiB of a call leaves, less
+# 6 MiB for the tree to grow (new benchmark results) before the chunks must be made again
 tree=$(git ls-files -z | xargs -0 du -cb | tail -1 | cut -f1)
-chunk=$((64 * 1048576 - tree - 1048576))
+chunk=$((64 * 1048576 - tree - 6 * 1048576))
 [ "$chunk" -gt 4194304 ] || { echo "the tracked tree ($tree bytes) leaves no room for a chunk" >&2; exit 1; }
 (cd "$work" && split -b "$chunk" -d site.tar.xz chunk.)
 i=0

@@ -161,3 +161,13 @@ def test_capturable_gaussian_samples_rsl_rls_numbers():
     big.update(torch.full((200_000, 1), 3.0))
     x = big.sample()
     assert float(x.mean()) == pytest.approx(3.0, abs=0.02) and float(x.std()) == pytest.approx(2.0, abs=0.02)
+
+
+def test_captured_update_is_refused_where_it_cannot_run():
+    """cuda_graph: None is off on the CPU (the same code runs eagerly); asking for it on the CPU is refused
+    with what it needs."""
+    from corl_warp.errors import InputError
+
+    assert build_alg("corl_warp.train.ppo:PosePPO").cuda_graph is False
+    with pytest.raises(InputError, match="cuda_graph needs a CUDA device"):
+        build_alg("corl_warp.train.ppo:PosePPO", cuda_graph=True)

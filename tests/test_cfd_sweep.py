@@ -38,6 +38,11 @@ def _three_case_plan(path: Path) -> Path:
     return path
 
 
+def _finished(out: Path) -> list[Path]:
+    """The finished cases' files (not the temporary files of a write in progress, ``.<name>.tmp-*.json``)."""
+    return sorted(p for p in (out / "cases").glob("*.json") if not p.name.startswith("."))
+
+
 def _processes_in(folder: Path) -> list[int]:
     pids = []
     for p in Path("/proc").iterdir():
@@ -61,14 +66,14 @@ def test_sweep_killed_and_resumed_runs_each_case_once(foam, mesh_cache, tmp_path
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     t0 = time.monotonic()
-    while not list((out / "cases").glob("*.json")):
+    while not _finished(out):
         assert proc.poll() is None, proc.stdout.read().decode()
         assert time.monotonic() - t0 < 240, "no case finished in 240 s"
         time.sleep(0.05)
     proc.send_signal(sig)  # SIGTERM: solvers killed, table written, exit 130; SIGKILL: no handler runs
     rc = proc.wait(timeout=30)
     assert rc == (130 if sig == signal.SIGTERM else -signal.SIGKILL), proc.stdout.read().decode()
-    first = {p.name: p.read_bytes() for p in (out / "cases").glob("*.json")}
+    first = {p.name: p.read_bytes() for p in _finished(out)}
     assert 1 <= len(first) < 3
     assert not (out / "failed").exists() or not list((out / "failed").iterdir())  # interrupted is not failed
     time.sleep(1.0)
@@ -82,7 +87,8 @@ def test_sweep_killed_and_resumed_runs_each_case_once(foam, mesh_cache, tmp_path
     assert sorted(t["case"]) == ["heave", "surge", "yaw"] and t["case"].is_unique
     assert list(t["case"]) == ["surge", "heave", "yaw"]  # plan order
     assert t.set_index("case").loc["heave", "Fz"] > 0  # moving down (w < 0): the water pushes up
-    assert sorted(p.name for p in (out / "cases").glob("*.json")) == ["heave.json", "surge.json", "yaw.json"]
+    assert [p.name for p in _finished(out)] == ["heave.json", "surge.json", "yaw.json"]
+    assert not list((out / "cases").glob(".*")), "a temporary file was left behind"
     again = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0 and "3/3 cases finished (0 in this run)" in again.stdout, again.stdout + again.stderr
 

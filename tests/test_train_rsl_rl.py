@@ -60,8 +60,9 @@ class StubEnv(VecEnv):
         return {"stub": self.steps}
 
 
-def build_alg(class_name: str, fused: bool | None = None, seed: int = 0, obs_normalization: bool = True):
-    cfg = ppo_train_cfg(TrainConfig(ppo=PPOConfig(num_steps_per_env=STEPS, fused_adam=fused),
+def build_alg(class_name: str, fused: bool | None = None, seed: int = 0, obs_normalization: bool = True,
+              cuda_graph: bool | None = None):
+    cfg = ppo_train_cfg(TrainConfig(ppo=PPOConfig(num_steps_per_env=STEPS, fused_adam=fused, cuda_graph=cuda_graph),
                                     policy=PolicyConfig(obs_normalization=obs_normalization)))
     if class_name == "PPO":  # rsl-rl's own: without the subclass's two arguments
         del cfg["algorithm"]["fused_adam"], cfg["algorithm"]["std_cap"], cfg["algorithm"]["cuda_graph"]

@@ -111,7 +111,7 @@ class PPOConfig:
     use_clipped_value_loss: bool = True
     max_grad_norm: float = 1.0
     fused_adam: bool | None = None  # torch's fused Adam (one kernel per step); None: on CUDA only
-    cuda_graph: bool | None = None  # rollout and update as CUDA graphs; None: on CUDA (eager if a capture fails)
+    cuda_graph: bool | None = None  # rollout and update as CUDA graphs; None: on one CUDA device (eager if a capture fails)
 
 
 @dataclass

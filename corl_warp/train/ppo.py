@@ -59,7 +59,8 @@ class PosePPO(PPO):
         std_cap: None, or ``{"final_std", "start", "end", "updates"}`` (fractions of ``updates``,
             the number of updates the schedule spans).
         cuda_graph: capture the update in a CUDA graph (needs CUDA and a capturable optimizer; None:
-            where it can be, i.e. on CUDA with feed-forward PPO and Adam/AdamW).
+            on one CUDA device with feed-forward PPO and Adam/AdamW; multi-GPU runs stay eager unless
+            asked, their NCCL all-reduces inside a graph being untested).
     """
 
     def __init__(self, actor, critic, storage, *, fused_adam: bool | None = None, std_cap: dict | None = None,
@@ -75,8 +76,8 @@ class PosePPO(PPO):
         # the update of this class (device-only) serves plain feed-forward PPO; the rest is rsl-rl's own
         self.device_update = not (self.rnd or self.symmetry or self.actor.is_recurrent or self.critic.is_recurrent)
         capturable = all("capturable" in g for g in self.optimizer.param_groups)
-        if cuda_graph is None:  # on where it can be (a capture that fails falls back to the eager update)
-            cuda_graph = on_cuda and self.device_update and capturable
+        if cuda_graph is None:  # on where it can be and was tested: one GPU (NCCL inside a graph is untested here)
+            cuda_graph = on_cuda and self.device_update and capturable and not self.is_multi_gpu
         if cuda_graph and not (on_cuda and self.device_update and capturable):
             raise InputError("cuda_graph needs a CUDA device, a capturable optimizer (adam, adamw) and "
                              "feed-forward PPO without RND or symmetry")
