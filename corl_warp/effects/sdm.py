@@ -186,7 +186,7 @@ class SDM(Effect):
 def baked_for_training(model):
     """``model`` with an ``sdm`` effect of mode ``auto`` switched to its ``baked`` grid (the same SDM, each MLP
     tabulated on its grid and interpolated: 0.3% of the SDM's own error against its data at 64^3, ~200x
-    faster than the MLP on the CPU and 50-270x on a GPU), on every device, and the grid size when it was
+    faster than the MLP on the CPU and 85-270x on a GPU), on every device, and the grid size when it was
     switched; an explicit mode (``mlp``, ``torch``, ``baked``) is kept, as is a model without an SDM (grid None)."""
     sdm = model.effect("sdm")
     if sdm is None or sdm.values.get("mode", "auto") != "auto":

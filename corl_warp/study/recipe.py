@@ -150,7 +150,7 @@ def resolve_study_model(name: str) -> str:
 
 def training_model(path: str):
     """The model in ``path`` (InputError naming the file and line if it does not load), an ``sdm`` effect
-    of mode ``auto`` switched to its baked grid (the same SDM, 50-270x faster to evaluate;
+    of mode ``auto`` switched to its baked grid (the same SDM, 85-270x faster to evaluate;
     :func:`~corl_warp.effects.sdm.baked_for_training`)."""
     from ..assets import resolve_asset
     from ..effects.sdm import baked_for_training
