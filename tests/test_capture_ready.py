@@ -119,11 +119,19 @@ def test_captured_update_reads_nothing_back():
     assert any("_local_scalar_dense" in f or "item" in f for f in audit.found)
 
 
-@pytest.mark.parametrize("model_file", ["BOX_MODEL", "SDM_MODEL"])
-def test_captured_rollout_reads_nothing_back(model_file):
+@pytest.mark.parametrize("model_file,baked", [("BOX_MODEL", False), ("SDM_MODEL", False), ("SDM_MODEL", True)],
+                         ids=["box", "sdm", "sdm-baked"])
+def test_captured_rollout_reads_nothing_back(model_file, baked):
     """A whole rollout of the pose env (actions, Warp physics, resets on the device, storage writes,
-    returns) reads nothing back to the host."""
-    env = AUVPoseEnv(load_model(getattr(assets, model_file)), PoseEnvConfig(num_envs=64, seed=1), device="cpu")
+    returns) reads nothing back to the host: with the inertia box, the SDM evaluated by torch (its
+    CPU default) and the baked SDM (what training uses)."""
+    from corl_warp.effects.sdm import baked_for_training
+
+    model = load_model(getattr(assets, model_file))
+    if baked:
+        model, grid = baked_for_training(model)
+        assert grid == 64
+    env = AUVPoseEnv(model, PoseEnvConfig(num_envs=64, seed=1), device="cpu")
     alg = build_alg("corl_warp.train.ppo:PosePPO", fused=True)
     rollout = Rollout(alg, env, STEPS)
     env.episode_length_buf = torch.randint_like(env.episode_length_buf, high=int(env.max_episode_length))
