@@ -64,7 +64,7 @@ def main() -> None:
                     help="also evaluate this many episodes of the main job's validation stream at each evaluation")
     ap.add_argument("--seeds", type=int, nargs="+", default=[job.env.seed], help="training seeds, run in turn")
     ap.add_argument("--sdm-mode", default="auto", choices=("auto", "mlp", "baked"),
-                    help="auto: the fused MLP on CUDA, the baked grid on the CPU (as the main job)")
+                    help="auto: as the main job (the baked grid on every device, unless the model file names a mode)")
     ap.add_argument("--model", default=str(SDM_MODEL))
     ap.add_argument("--out", default=None, help="training folder (default: a temporary one)")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (the main job's default: 1)")
