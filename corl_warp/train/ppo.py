@@ -75,10 +75,10 @@ class PosePPO(PPO):
             self.optimizer = torch.optim.Adam(groups, fused=True)
         # the update of this class (device-only) serves plain feed-forward PPO; the rest is rsl-rl's own
         self.device_update = not (self.rnd or self.symmetry or self.actor.is_recurrent or self.critic.is_recurrent)
-        capturable = all("capturable" in g for g in self.optimizer.param_groups)
+        can_capture = on_cuda and self.device_update and all("capturable" in g for g in self.optimizer.param_groups)
         if cuda_graph is None:  # on where it can be and was tested: one GPU (NCCL inside a graph is untested here)
-            cuda_graph = on_cuda and self.device_update and capturable and not self.is_multi_gpu
-        if cuda_graph and not (on_cuda and self.device_update and capturable):
+            cuda_graph = can_capture and not self.is_multi_gpu
+        if cuda_graph and not can_capture:
             raise InputError("cuda_graph needs a CUDA device, a capturable optimizer (adam, adamw) and "
                              "feed-forward PPO without RND or symmetry")
         self.cuda_graph = bool(cuda_graph)
