@@ -130,6 +130,7 @@ def run_seed(args, job, example, seed: int, say=print) -> dict:
     """One training run to the target at ``seed``: its summary, evaluations and per-iteration history
     (under torchrun: rank 0 evaluates; its decision to stop stops every process)."""
     import warp as wp
+    from corl_warp.effects.sdm import with_sdm_mode
     from corl_warp.model import load_model
     from corl_warp.train.config import apply_overrides
     from corl_warp.train.distributed import rank_device, ranks_from_env
@@ -140,8 +141,7 @@ def run_seed(args, job, example, seed: int, say=print) -> dict:
     if args.sdm_mode == "auto":
         model, _ = example.sdm_model(Path(args.model))
     else:
-        model = load_model(args.model)
-        model = model.with_effect("sdm", **dict(model.effect("sdm").to_toml_values(), mode=args.sdm_mode))
+        model = with_sdm_mode(load_model(args.model), args.sdm_mode)
     mode = model.effect("sdm").resolved_mode(wp.get_device(device)) if model.effect("sdm") else None
     out = Path(args.out) / f"seed{seed}" if args.out else Path(tempfile.mkdtemp(prefix="bench_train_"))
     evals: list[dict] = []

@@ -81,12 +81,12 @@ def main() -> None:
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING
+    from corl_warp.effects.sdm import with_sdm_mode
     from corl_warp.model import load_model
     from corl_warp.train.runner import train
 
     path = SDM_MODEL
-    model = load_model(path)
-    model = model.with_effect("sdm", **dict(model.effect("sdm").to_toml_values(), mode=args.sdm_mode))
+    model = with_sdm_mode(load_model(path), args.sdm_mode)
     acts = [torch.profiler.ProfilerActivity.CPU] + ([torch.profiler.ProfilerActivity.CUDA]
                                                     if args.device.startswith("cuda") else [])
     prof = torch.profiler.profile(activities=acts, with_stack=args.by_phase)

@@ -123,14 +123,14 @@ def test_training_uses_the_baked_sdm_unless_the_file_names_a_mode():
     matches the MLP's to the grid's interpolation error); an explicit mode and a model without an SDM are
     left as they are."""
     from corl_warp.assets import BOX_MODEL, SDM_MODEL
-    from corl_warp.effects.sdm import baked_for_training
+    from corl_warp.effects.sdm import baked_for_training, with_sdm_mode
 
     sdm = load_model(SDM_MODEL)
     baked, grid = baked_for_training(sdm)
     assert grid == 64 and baked.effect("sdm").values["mode"] == "baked" and sdm.effect("sdm").values["mode"] == "auto"
     assert baked.effect("sdm").values["weights"] == sdm.effect("sdm").values["weights"]
     for mode in ("torch", "mlp", "baked"):
-        explicit = sdm.with_effect("sdm", **dict(sdm.effect("sdm").to_toml_values(), mode=mode))
+        explicit = with_sdm_mode(sdm, mode)
         kept, g = baked_for_training(explicit)
         assert g is None and kept.effect("sdm").values["mode"] == mode
     box = load_model(BOX_MODEL)
@@ -138,7 +138,7 @@ def test_training_uses_the_baked_sdm_unless_the_file_names_a_mode():
     # the baked grid's wrench against the MLP's (torch) on the same states, within the grid's error
     nu = np.random.default_rng(3).uniform(-0.6, 0.6, (64, 6))
     wrenches = []
-    for m in (sdm.with_effect("sdm", **dict(sdm.effect("sdm").to_toml_values(), mode="torch")), baked):
+    for m in (with_sdm_mode(sdm, "torch"), baked):
         wrenches.append(Simulator(m, num_worlds=64, device="cpu", check_every=0).hydro_wrench(nu))
     scale = np.abs(wrenches[0]).max()
     assert np.abs(wrenches[1] - wrenches[0]).max() < 0.01 * scale  # 0.4% here; the grid study: max 0.52 N of ~70 N

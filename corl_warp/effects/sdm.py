@@ -29,7 +29,7 @@ from .sdm_baked import baked_grids, count_out_of_range, eval_sdm_baked
 from .sdm_mlp import PRECISIONS, SDMLaunch, eval_sdm_mlp, make_mlp_tile_kernel, stacked_weights
 from .sdm_torch import torch_layers, torch_mlp
 
-__all__ = ["SDM", "SDMLaunch", "eval_sdm_inputs", "eval_sdm_outputs", "baked_for_training"]
+__all__ = ["SDM", "SDMLaunch", "eval_sdm_inputs", "eval_sdm_outputs", "baked_for_training", "with_sdm_mode"]
 
 
 @wp.kernel
@@ -191,5 +191,10 @@ def baked_for_training(model):
     sdm = model.effect("sdm")
     if sdm is None or sdm.values.get("mode", "auto") != "auto":
         return model, None
-    values = dict(sdm.to_toml_values(), mode="baked")
-    return model.with_effect("sdm", **values), int(values.get("grid", 64))
+    return with_sdm_mode(model, "baked"), int(sdm.to_toml_values().get("grid", 64))
+
+
+def with_sdm_mode(model, mode: str):
+    """A copy of ``model`` with its ``sdm`` effect evaluated in ``mode`` (auto, mlp, torch, baked), its other
+    parameters (weights, grid, precision) kept."""
+    return model.with_effect("sdm", **dict(model.effect("sdm").to_toml_values(), mode=mode))
