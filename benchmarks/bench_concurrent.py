@@ -8,12 +8,19 @@ trainings start together and the wall time until the last ends is measured; trai
 K * 3600 / wall. The speed-up of K is its trainings per hour over that of K = 1, measured in the
 same run. A GPU runs one PPO training at a small fraction of its capacity (the loop is bound by the
 host's kernel launches), so several processes overlap; on a 2-core CPU they only share the cores.
+
+Separate processes on one GPU take turns (time slices): their kernels never run at once. With
+``--mps`` the run starts NVIDIA's Multi-Process Service (``nvidia-cuda-mps-control -d``, its pipe and
+log folders under the output folder) for every K, the baseline included, so the processes' kernels
+share the GPU's multiprocessors; the daemon is stopped at the end. The service changes no device
+setting; a study run under one a user started (``nvidia-cuda-mps-control -d``) gets the same.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -24,9 +31,25 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import environment, save  # noqa: E402
 
 
-def launch(k: int, args, out: Path) -> list[subprocess.Popen]:
+def start_mps(out: Path) -> dict:
+    """Start an MPS control daemon with its folders under ``out``; the environment that reaches it."""
+    exe = shutil.which("nvidia-cuda-mps-control")
+    if exe is None:
+        raise SystemExit("--mps: nvidia-cuda-mps-control is not on PATH")
+    env = {"CUDA_MPS_PIPE_DIRECTORY": str(out / "mps-pipe"), "CUDA_MPS_LOG_DIRECTORY": str(out / "mps-log")}
+    for d in env.values():
+        Path(d).mkdir(parents=True, exist_ok=True)
+    subprocess.run([exe, "-d"], env=dict(os.environ, **env), check=True)
+    return env
+
+
+def stop_mps(env: dict) -> None:
+    subprocess.run(["nvidia-cuda-mps-control"], input=b"quit\n", env=dict(os.environ, **env), check=False)
+
+
+def launch(k: int, args, out: Path, extra_env: dict) -> list[subprocess.Popen]:
     procs = []
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env = dict(os.environ, PYTHONUNBUFFERED="1", **extra_env)
     for j in range(k):
         cmd = [sys.executable, "-m", "corl_warp.cli", "--device", args.device, "train", "--drag", args.drag,
                "--envs", str(args.envs), "--iterations", str(args.iterations), "--seed", str(j),
@@ -43,17 +66,29 @@ def main() -> None:
     ap.add_argument("--envs", type=int, default=1024)
     ap.add_argument("--iterations", type=int, default=50)
     ap.add_argument("--drag", default="box", choices=("box", "linear", "sdm"))
+    ap.add_argument("--mps", action="store_true", help="run every K under NVIDIA's Multi-Process Service")
     ap.add_argument("--out", default=None, help="folder for the trainings' outputs and logs (default: temporary)")
     args = ap.parse_args()
     if 1 not in args.jobs:
         args.jobs = [1, *args.jobs]  # the baseline, measured in the same run
     out = Path(args.out or tempfile.mkdtemp(prefix="bench_concurrent_"))
     out.mkdir(parents=True, exist_ok=True)
-    rows, path, base = [], None, None
+    rows: list[dict] = []
+    mps = start_mps(out) if args.mps else {}
+    try:
+        path = _run(args, out, mps, rows)
+    finally:
+        if args.mps:
+            stop_mps(mps)
+    print(f"wrote {path}")
+
+
+def _run(args, out: Path, mps: dict, rows: list):
+    path, base = None, None
     print(f"{'jobs':>5s} {'wall s':>9s} {'trainings/h':>12s} {'speed-up':>9s}", flush=True)
     for k in sorted(set(args.jobs)):
         t = time.perf_counter()
-        procs = launch(k, args, out)
+        procs = launch(k, args, out, mps)
         codes = [p.wait() for p in procs]
         wall = time.perf_counter() - t
         failed = [j for j, c in enumerate(codes) if c != 0]
@@ -66,7 +101,7 @@ def main() -> None:
         print(f"{k:5d} {wall:9.1f} {per_hour:12.1f} {row['speedup_vs_one']:9.2f}{note}", flush=True)
         path = save("bench_concurrent", {"env": environment(args.device), "settings": vars(args), "results": rows},
                     path)
-    print(f"wrote {path}")
+    return path
 
 
 if __name__ == "__main__":

@@ -3,7 +3,7 @@
 # under its own time limit; the logs and the benchmarks' JSON are written straight into OUTDIR/run-<time>/
 # (so a call stopped by its time limit, or a machine taken back, still returns what was printed).
 #   usage: scripts/gpu_checks.sh OUTDIR STAGE...
-#   stages: tests[:PYTEST_K] | study:LIMIT_S[:JOBS[:EXTRA]] | step | peers | concurrent | sdm | sdm-new (bf16 and held layer 1 only) | profile-sdm | ppo-host | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM[:SDM_MODE[:KEY=VALUE,...]]]]] | weights[:LIMIT_S]
+#   stages: tests[:PYTEST_K] | study:LIMIT_S[:JOBS[:EXTRA]] | step | peers | concurrent[:ENVS[:ITERATIONS[:JOBS,...[:mps]]]] | sdm | sdm-new (bf16 and held layer 1 only) | profile-sdm | ppo-host | train:ENVS[:ITERATIONS[:EVAL_EVERY[:EVAL_FROM[:SDM_MODE[:KEY=VALUE,...]]]]] | weights[:LIMIT_S]
 #   (train: SEEDS="0 1 2" runs those seeds in turn and reports their median time to 90%)
 #   (study: `corl-warp study` into /tmp/study, resumable across calls on a warm machine, under LIMIT_S;
 #   EXTRA: more study options with ',' for ' ', e.g. --quick,--iterations,30; its report is copied to OUTDIR)
@@ -40,6 +40,11 @@ for stage in "$@"; do
             echo "study stage: $((SECONDS - t0)) s" | tee -a "$out/study.log" "$dest/study_times.txt"
             mkdir -p "$out/study" && cp /tmp/study/report.* /tmp/study/results.json "$out/study/" 2>/dev/null
             cp /tmp/study/*.png "$out/study/" 2>/dev/null
+            for c in /tmp/study/cells/*/; do  # each cell's log (its iterations thinned) and result
+              n=$(basename "$c"); mkdir -p "$out/study/cells/$n"
+              [ -f "$c/cell.log" ] && awk '/^it /{k++; if (k%50) next} {print}' "$c/cell.log" > "$out/study/cells/$n/cell.log"
+              cp "$c"/result.json "$c"/error.txt "$out/study/cells/$n/" 2>/dev/null
+            done
             ls /tmp/study/cells 2>/dev/null | wc -l ;;
     step) timeout 120 "$PY" benchmarks/bench_step.py --device cuda:0 --worlds 1000 10000 100000 1000000 --policy \
             --drag box linear sdm_baked 2>&1 | tee "$out/bench_step.log"
@@ -47,8 +52,10 @@ for stage in "$@"; do
             --drag sdm_mlp --steps 5 --repeat 3 2>&1 | tee "$out/bench_step_mlp.log" ;;
     peers) timeout 420 "$PY" benchmarks/bench_peers.py --device cuda:0 --worlds 10000 100000 1000000 2>&1 \
             | tee "$out/bench_peers.log" ;;
-    concurrent) timeout 540 "$PY" benchmarks/bench_concurrent.py --device cuda:0 --jobs 1 2 4 8 --envs 10000 \
-            --iterations 100 2>&1 | tee "$out/bench_concurrent.log" ;;
+    concurrent|concurrent:*) IFS=: read -r _ envs iters jobs mps <<< "$stage"
+            timeout "${CONCURRENT_LIMIT:-540}" "$PY" benchmarks/bench_concurrent.py --device cuda:0 --jobs $(echo ${jobs:-1,2,4,8} | tr , ' ') \
+              --envs "${envs:-10000}" --iterations "${iters:-100}" ${mps:+--mps} --out /tmp/concurrent-$(date +%H%M%S) 2>&1 \
+              | tee -a "$out/bench_concurrent.log" ;;
     sdm) timeout 400 "$PY" benchmarks/bench_sdm.py --device cuda:0 --worlds 10000 100000 \
             --tiles 32,64,64,128,1 --tile-precisions fp32 tf32 2>&1 | tee "$out/bench_sdm.log" ;;
     sdm-new) timeout "${SDM_LIMIT:-250}" "$PY" benchmarks/bench_sdm.py --device cuda:0 --worlds 10000 100000 --precisions bf16 \

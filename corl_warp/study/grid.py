@@ -238,7 +238,7 @@ def _run_cell(cell: Cell, settings: StudySettings, cdir: Path, print_fn) -> dict
     val_kwargs = dict(episodes=recipe.plateau.episodes, seed=10_000 + cell.seed, reward=cell.reward, **tol, **dr)
     t0 = time.time()
     plateau = train_to_plateau(cfg, recipe, model, val_kwargs, print_fn)
-    t_train = time.time() - t0
+    t1 = time.time()
     policy = cdir / "train" / "policy.pt"
     ev = dict(episodes=recipe.eval_episodes, seed=cell.seed, reward=cell.reward, **tol, **dr)
     own = _eval(cdir / "eval_own.json", ev, model, policy, device)
@@ -248,6 +248,7 @@ def _run_cell(cell: Cell, settings: StudySettings, cdir: Path, print_fn) -> dict
     own_payload = _eval(cdir / "eval_own_payload.json", dict(ev, payload_mass=payload), model, policy,
                         device) if cell.payload else None
     on_plant = _eval(cdir / "eval_plant.json", dict(ev, payload_mass=payload), plant, policy, device)
+    t2 = time.time()
     mdir = cdir / "mission"
     mission = _read(mdir / "mission.json")
     if mission is None:
@@ -261,7 +262,8 @@ def _run_cell(cell: Cell, settings: StudySettings, cdir: Path, print_fn) -> dict
             "validations": plateau["validations"], "eval_own": _brief(own), "eval_own_nominal": _brief(nominal),
             "eval_own_payload": _brief(own_payload) if own_payload else None, "eval_plant": _brief(on_plant),
             "mission": {"summary": mission["summary"], "folder": "mission"},
-            "train_seconds_this_run": round(t_train, 1)}
+            "train_seconds_this_run": round(t1 - t0, 1), "eval_seconds_this_run": round(t2 - t1, 1),
+            "mission_seconds_this_run": round(time.time() - t2, 1)}
 
 
 def _run_cell_job(cell_dict: dict, settings_dict: dict) -> dict:

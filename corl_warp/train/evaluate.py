@@ -30,7 +30,10 @@ from ..io.atomic import atomic_write_text
 from .config import PoseEnvConfig
 from .policy import load_policy
 
-__all__ = ["EvalConfig", "evaluate"]
+__all__ = ["EvalConfig", "evaluate", "CHECK_EVERY"]
+
+#: steps between the checks of whether every episode has ended (the only host reads of the loop)
+CHECK_EVERY = 50
 
 
 @dataclass
@@ -84,34 +87,36 @@ def evaluate(cfg: EvalConfig, model=None, policy=None) -> dict:
         if tuple(probe.shape) != (1, env.num_actions):
             raise InputError(f"{cfg.policy}: policy returns shape {tuple(probe.shape)} for one observation; "
                              f"expected (1, {env.num_actions})")
+        # each world's figures are those of its first episode; they are taken with masks, without reading
+        # anything back per step (on CUDA the host then runs ahead of the device, and concurrent trainings
+        # on one GPU do not stall each other's validations); whether every episode has ended is asked
+        # every CHECK_EVERY steps
         recorded = torch.zeros(n, dtype=torch.bool, device=device)
-        res = {k: torch.zeros(n, device=device) for k in ("pos", "ori", "effort", "ret")}
+        res = {k: torch.zeros(n, device=device) for k in ("pos_err", "ori_err", "effort")}
         success = torch.zeros(n, dtype=torch.bool, device=device)
         code = torch.zeros(n, dtype=torch.int32, device=device)
         ret = torch.zeros(n, device=device)
-        for _ in range(steps):
+        for k in range(steps):
             actions = policy(obs)
             td, rew, done, _ = env.step(actions)
             obs = td["policy"]
             ret += torch.where(recorded, torch.zeros_like(rew), rew)
             new = done & ~recorded
-            if bool(new.any()):
-                r = env.episode_results()
-                res["pos"][new] = r["pos_err"][new]
-                res["ori"][new] = r["ori_err"][new]
-                res["effort"][new] = r["effort"][new]
-                res["ret"][new] = ret[new]
-                success[new] = r["success"][new]
-                code[new] = r["fail_code"][new]
-                recorded |= new
-            if bool(recorded.all()):
+            r = env.episode_results()
+            for key in res:
+                res[key] = torch.where(new, r[key], res[key])
+            success |= new & r["success"]
+            code = torch.where(new, r["fail_code"], code)
+            recorded |= new
+            if (k + 1) % CHECK_EVERY == 0 and bool(recorded.all()):
                 break
+        res["ret"] = ret
     if not bool(recorded.all()):  # pragma: no cover - every episode ends at the time limit
         raise RuntimeError("some evaluation episodes did not finish")
     code_np = code.cpu().numpy()
     diverged = code_np == int(FAIL_UNHEALTHY)
-    pos = res["pos"].cpu().numpy().astype(np.float64)
-    ori = np.degrees(res["ori"].cpu().numpy().astype(np.float64))
+    pos = res["pos_err"].cpu().numpy().astype(np.float64)
+    ori = np.degrees(res["ori_err"].cpu().numpy().astype(np.float64))
     pos[diverged] = np.nan
     ori[diverged] = np.nan
     report = {
