@@ -10,17 +10,16 @@ same run. A GPU runs one PPO training at a small fraction of its capacity (the l
 host's kernel launches), so several processes overlap; on a 2-core CPU they only share the cores.
 
 Separate processes on one GPU take turns (time slices): their kernels never run at once. With
-``--mps`` the run starts NVIDIA's Multi-Process Service (``nvidia-cuda-mps-control -d``, its pipe and
-log folders under the output folder) for every K, the baseline included, so the processes' kernels
-share the GPU's multiprocessors; the daemon is stopped at the end. The service changes no device
-setting; a study run under one a user started (``nvidia-cuda-mps-control -d``) gets the same.
+``--mps`` every K, the baseline included, runs under NVIDIA's Multi-Process Service
+(:func:`corl_warp.train.mps.mps_service`, as ``corl-warp study`` runs its cells on a GPU), so the
+processes' kernels share the GPU's multiprocessors.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -30,26 +29,12 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import environment, save  # noqa: E402
 
-
-def start_mps(out: Path) -> dict:
-    """Start an MPS control daemon with its folders under ``out``; the environment that reaches it."""
-    exe = shutil.which("nvidia-cuda-mps-control")
-    if exe is None:
-        raise SystemExit("--mps: nvidia-cuda-mps-control is not on PATH")
-    env = {"CUDA_MPS_PIPE_DIRECTORY": str(out / "mps-pipe"), "CUDA_MPS_LOG_DIRECTORY": str(out / "mps-log")}
-    for d in env.values():
-        Path(d).mkdir(parents=True, exist_ok=True)
-    subprocess.run([exe, "-d"], env=dict(os.environ, **env), check=True)
-    return env
+from corl_warp.train.mps import mps_service  # noqa: E402
 
 
-def stop_mps(env: dict) -> None:
-    subprocess.run(["nvidia-cuda-mps-control"], input=b"quit\n", env=dict(os.environ, **env), check=False)
-
-
-def launch(k: int, args, out: Path, extra_env: dict) -> list[subprocess.Popen]:
+def launch(k: int, args, out: Path) -> list[subprocess.Popen]:
     procs = []
-    env = dict(os.environ, PYTHONUNBUFFERED="1", **extra_env)
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
     for j in range(k):
         cmd = [sys.executable, "-m", "corl_warp.cli", "--device", args.device, "train", "--drag", args.drag,
                "--envs", str(args.envs), "--iterations", str(args.iterations), "--seed", str(j),
@@ -74,21 +59,19 @@ def main() -> None:
     out = Path(args.out or tempfile.mkdtemp(prefix="bench_concurrent_"))
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
-    mps = start_mps(out) if args.mps else {}
-    try:
-        path = _run(args, out, mps, rows)
-    finally:
-        if args.mps:
-            stop_mps(mps)
+    with mps_service(out / "mps") if args.mps else contextlib.nullcontext(False) as on:
+        if args.mps and not on:
+            raise SystemExit("--mps: no MPS service (above)")
+        path = _run(args, out, rows)
     print(f"wrote {path}")
 
 
-def _run(args, out: Path, mps: dict, rows: list):
+def _run(args, out: Path, rows: list):
     path, base = None, None
     print(f"{'jobs':>5s} {'wall s':>9s} {'trainings/h':>12s} {'speed-up':>9s}", flush=True)
     for k in sorted(set(args.jobs)):
         t = time.perf_counter()
-        procs = launch(k, args, out, mps)
+        procs = launch(k, args, out)
         codes = [p.wait() for p in procs]
         wall = time.perf_counter() - t
         failed = [j for j, c in enumerate(codes) if c != 0]

@@ -10,6 +10,8 @@ finished cells and resumes an interrupted one from its checkpoint.
 
 from __future__ import annotations
 
+import argparse
+
 __all__ = ["register", "settings_from_args"]
 
 
@@ -26,6 +28,9 @@ def register(subparsers) -> None:
                    help="cpu | cuda | cuda:<k> (default: the global --device, else CUDA when present)")
     p.add_argument("--jobs", type=int, default=None, help="cells trained at once, each in its own process "
                    "(default 1 on the CPU, 4 per GPU on CUDA; with --device cuda cell k runs on cuda:(k mod GPUs))")
+    p.add_argument("--mps", action=argparse.BooleanOptionalAction, default=None,
+                   help="run the cells of one GPU under NVIDIA's Multi-Process Service, so that their kernels run side by "
+                        "side instead of in turns (default: on with --jobs > 1 on CUDA, when the GPU allows it)")
     p.add_argument("--plant", default="assets/models/plant.toml",
                    help="the deployment plant: a model file the policies are flown on, never trained on")
     p.add_argument("--model", action="append", default=[], metavar="NAME=FILE",
@@ -80,7 +85,8 @@ def settings_from_args(args):
         recipe = replace(base, envs=args.envs or base.envs, iterations=planned, max_iterations=most,
                          eval_episodes=args.episodes or base.eval_episodes, plateau=plateau)
     return StudySettings(out=args.out, quick=args.quick, seeds=args.seeds, device=device, jobs=args.jobs,
-                         plant=args.plant, models=models, recipe=recipe, runs=args.runs, timeout=args.timeout)
+                         plant=args.plant, models=models, recipe=recipe, runs=args.runs, timeout=args.timeout,
+                         mps=args.mps)
 
 
 def _interrupt(signum, frame):

@@ -76,6 +76,7 @@ class StudySettings:
     runs: int = 5  # mission runs per cell
     timeout: float | None = None  # [s] per mission segment (None: the pattern's)
     torch_threads: int = 1  # per cell process on the CPU
+    mps: bool | None = None  # cells on one GPU through NVIDIA's MPS (corl_warp.train.mps); None: with jobs > 1 on CUDA
 
     def num_seeds(self) -> int:
         return self.seeds if self.seeds is not None else (1 if self.quick else 3)
@@ -381,17 +382,31 @@ def run_study(settings: StudySettings, say=print) -> dict:
     where = f"{gpus} GPUs (cell k on cuda:k mod {gpus})" if gpus > 1 else device
     say(f"study: {len(cells)} cells{' (quick)' if settings.quick else ''} on {where}, {jobs} at a time "
         f"-> {out}")
-    results = run_cells(cells, settings, jobs, say)
-    extra = payload_cells(settings, results)
-    if extra:
-        say(f"payload study: {len(extra)} cells ({', '.join(sorted({c.drag + ': ' + c.reward for c in extra}))})")
-        results += run_cells(extra, settings, jobs, say)
+    with _sharing(settings, device, jobs, out, say) as mps:
+        results = run_cells(cells, settings, jobs, say)
+        extra = payload_cells(settings, results)
+        if extra:
+            say(f"payload study: {len(extra)} cells ({', '.join(sorted({c.drag + ': ' + c.reward for c in extra}))})")
+            results += run_cells(extra, settings, jobs, say)
     wall = time.time() - t0
     say(f"cells done in {wall:.0f} s; writing the report")
-    meta = {"device": device, "jobs": jobs, "gpus": gpus, "wall_s_this_run": round(wall, 1), "quick": settings.quick,
+    meta = {"device": device, "jobs": jobs, "gpus": gpus, "mps": mps, "wall_s_this_run": round(wall, 1), "quick": settings.quick,
             "seeds": settings.num_seeds(), "plant": str(settings.plant), "models": dict(settings.models),
             "load_average": _load()}
     return write_report(out, results, meta)
+
+
+def _sharing(settings: StudySettings, device: str, jobs: int, out: Path, say):
+    """The MPS service for the cells' processes when asked for (or by default: jobs > 1 on CUDA), else
+    nothing; yields whether it is on."""
+    import contextlib
+
+    from ..train.mps import mps_service
+
+    want = settings.mps if settings.mps is not None else (jobs > 1 and device.startswith("cuda"))
+    if not want or jobs <= 1 or not device.startswith("cuda"):
+        return contextlib.nullcontext(False)
+    return mps_service(out / ".mps", say)
 
 
 def _load():
