@@ -87,3 +87,29 @@ def test_study_uses_it_only_for_several_cells_on_cuda(fake, tmp_path, monkeypatc
                                                                       "cuda:0", 4)):
         with grid._sharing(settings, device, jobs, tmp_path, print) as on:
             assert not on
+
+
+def test_a_quit_that_waits_for_connected_processes_does_not_hang(fake, tmp_path, monkeypatch):
+    """The control command's quit waits while a process (the caller, when it has used CUDA) is still
+    connected: the helper leaves it to finish and returns."""
+    import time
+
+    monkeypatch.setattr(mps, "_PROBE", "pass")
+    exe = tmp_path / "bin" / "nvidia-cuda-mps-control"
+    exe.write_text(FAKE.replace('echo "cmd $(cat)', 'sleep 30; echo "cmd $(cat)'))
+    monkeypatch.setattr(subprocess.Popen, "communicate",
+                        _fast_timeout(subprocess.Popen.communicate), raising=True)
+    t = time.perf_counter()
+    with pytest.raises(RuntimeError, match="body"):
+        with mps.mps_service(tmp_path / "m", lambda *_: None) as on:
+            assert on
+            raise RuntimeError("body")  # the daemon is stopped (asked to) on the way out of an error too
+    assert time.perf_counter() - t < 10
+
+
+def _fast_timeout(communicate):
+    def wrapped(self, input=None, timeout=None):
+        quick = input == b"quit\n" and timeout is not None  # only the quit's wait is shortened
+        return communicate(self, input, timeout=min(timeout, 1.0) if quick else timeout)
+
+    return wrapped

@@ -32,7 +32,15 @@ _PROBE = "import torch; x = torch.ones(8, device='cuda'); assert float(x.sum()) 
 
 
 def _quit(exe: str, env: dict) -> None:
-    subprocess.run([exe], input=b"quit\n", env=env, check=False, capture_output=True, timeout=60)
+    """Tell the daemon to quit. It quits once no process is connected to it, and its control command
+    waits for that: when the caller itself has used CUDA under it, the command is left to finish
+    when the caller exits."""
+    ctl = subprocess.Popen([exe], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                           env=env)
+    try:
+        ctl.communicate(b"quit\n", timeout=10)
+    except subprocess.TimeoutExpired:
+        pass
 
 
 @contextlib.contextmanager
