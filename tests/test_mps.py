@@ -40,7 +40,8 @@ def test_on_children_inherit_it_and_it_is_stopped(fake, tmp_path, monkeypatch):
     with mps.mps_service(tmp_path / "m", said.append) as on:
         assert on
         pipe = os.environ["CUDA_MPS_PIPE_DIRECTORY"]
-        assert pipe == str((tmp_path / "m" / "pipe").resolve())
+        assert pipe == str(mps.pipe_folder(tmp_path / "m")) and len(pipe) < 60
+        assert (tmp_path / "m" / "log").is_dir()
         child = subprocess.run([sys.executable, "-c", "import os; print(os.environ['CUDA_MPS_PIPE_DIRECTORY'])"],
                                capture_output=True, text=True, check=True)
         assert child.stdout.strip() == pipe

@@ -397,14 +397,13 @@ def run_study(settings: StudySettings, say=print) -> dict:
 
 
 def _sharing(settings: StudySettings, device: str, jobs: int, out: Path, say):
-    """The MPS service for the cells' processes when asked for (or by default: jobs > 1 on CUDA), else
-    nothing; yields whether it is on."""
+    """The MPS service for the cells' processes with jobs > 1 on CUDA unless turned off, else nothing;
+    yields whether it is on."""
     import contextlib
 
     from ..train.mps import mps_service
 
-    want = settings.mps if settings.mps is not None else (jobs > 1 and device.startswith("cuda"))
-    if not want or jobs <= 1 or not device.startswith("cuda"):
+    if settings.mps is False or jobs <= 1 or not device.startswith("cuda"):
         return contextlib.nullcontext(False)
     return mps_service(out / ".mps", say)
 

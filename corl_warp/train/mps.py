@@ -6,7 +6,7 @@ most of the GPU's multiprocessors idle, so K processes in turn run barely faster
 MPS the processes' kernels go through one server context and run side by side.
 
 :func:`mps_service` starts a private control daemon (``nvidia-cuda-mps-control -d``, its pipe and log
-folders in a folder of the caller's), points this process's environment at it, so that processes
+folder, log folder in a folder of the caller's), points this process's environment at it, so that processes
 started afterwards (``spawn``, ``subprocess``) connect to it, checks that a CUDA process can start
 under it, and on exit stops it and restores the environment. It changes no device setting. When
 the GPU cannot take an MPS server (no ``nvidia-cuda-mps-control`` on the PATH, a compute mode or
@@ -17,18 +17,28 @@ the GPU by time slices, as without it.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
-__all__ = ["mps_service", "MPS_ENV"]
+__all__ = ["mps_service", "pipe_folder", "MPS_ENV"]
 
 #: the environment variables that point CUDA processes at an MPS control daemon
 MPS_ENV = ("CUDA_MPS_PIPE_DIRECTORY", "CUDA_MPS_LOG_DIRECTORY")
 
 _PROBE = "import torch; x = torch.ones(8, device='cuda'); assert float(x.sum()) == 8.0"
+
+
+def pipe_folder(folder: Path) -> Path:
+    """The daemon's pipe folder for ``folder``: short (its socket's path must fit a Unix socket name,
+    about 100 characters, which a study folder's need not) and the same for the same folder (so a
+    daemon left by a killed run is found and stopped)."""
+    digest = hashlib.sha1(str(Path(folder).resolve()).encode()).hexdigest()[:12]
+    return Path(tempfile.gettempdir()) / f"corl-mps-{digest}"
 
 
 def _quit(exe: str, env: dict) -> None:
@@ -53,7 +63,7 @@ def mps_service(folder: str | Path, say=print):
         yield False
         return
     folder = Path(folder).resolve()
-    dirs = {"CUDA_MPS_PIPE_DIRECTORY": folder / "pipe", "CUDA_MPS_LOG_DIRECTORY": folder / "log"}
+    dirs = {"CUDA_MPS_PIPE_DIRECTORY": pipe_folder(folder), "CUDA_MPS_LOG_DIRECTORY": folder / "log"}
     for d in dirs.values():
         d.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, **{k: str(v) for k, v in dirs.items()})
