@@ -38,13 +38,17 @@ for stage in "$@"; do
             timeout "${lim:-540}" "$PY" -m corl_warp.cli study --device cuda:0 --jobs "${jobs:-8}" --out /tmp/study \
               ${extra//,/ } 2>&1 | grep -v "^it " | tee -a "$out/study.log"
             echo "study stage: $((SECONDS - t0)) s" | tee -a "$out/study.log" "$dest/study_times.txt"
-            mkdir -p "$out/study" && cp /tmp/study/report.* /tmp/study/results.json "$out/study/" 2>/dev/null
-            cp /tmp/study/*.png "$out/study/" 2>/dev/null
-            for c in /tmp/study/cells/*/; do  # each cell's log (its iterations thinned) and result
-              n=$(basename "$c"); mkdir -p "$out/study/cells/$n"
-              [ -f "$c/cell.log" ] && awk '/^it /{k++; if (k%50) next} {print}' "$c/cell.log" > "$out/study/cells/$n/cell.log"
-              cp "$c"/result.json "$c"/error.txt "$out/study/cells/$n/" 2>/dev/null
+            # the device returns at most 8 files, 2 folders down: report.md and results.json as they are, and
+            # one archive with the report's figures and each cell's log (its iterations thinned) and result
+            mkdir -p "$out/study" && cp /tmp/study/report.md /tmp/study/results.json "$out/study/" 2>/dev/null
+            pack=$(mktemp -d); cp /tmp/study/report.* /tmp/study/*.png "$pack/" 2>/dev/null
+            for c in /tmp/study/cells/*/; do
+              [ -d "$c" ] || continue
+              n=$(basename "$c"); mkdir -p "$pack/cells/$n"
+              [ -f "$c/cell.log" ] && awk '/^it /{k++; if (k%50) next} {print}' "$c/cell.log" > "$pack/cells/$n/cell.log"
+              cp "$c"/result.json "$c"/error.txt "$pack/cells/$n/" 2>/dev/null
             done
+            tar -C "$pack" -czf "$out/study/study.tar.gz" . && rm -rf "$pack"
             ls /tmp/study/cells 2>/dev/null | wc -l ;;
     step) timeout 120 "$PY" benchmarks/bench_step.py --device cuda:0 --worlds 1000 10000 100000 1000000 --policy \
             --drag box linear sdm_baked 2>&1 | tee "$out/bench_step.log"
