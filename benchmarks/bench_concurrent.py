@@ -58,16 +58,15 @@ def main() -> None:
         args.jobs = [1, *args.jobs]  # the baseline, measured in the same run
     out = Path(args.out or tempfile.mkdtemp(prefix="bench_concurrent_"))
     out.mkdir(parents=True, exist_ok=True)
-    rows: list[dict] = []
     with mps_service(out / "mps") if args.mps else contextlib.nullcontext(False) as on:
         if args.mps and not on:
             raise SystemExit("--mps: no MPS service (above)")
-        path = _run(args, out, rows)
+        path = _run(args, out)
     print(f"wrote {path}")
 
 
-def _run(args, out: Path, rows: list):
-    path, base = None, None
+def _run(args, out: Path):
+    rows, path, base = [], None, None
     print(f"{'jobs':>5s} {'wall s':>9s} {'trainings/h':>12s} {'speed-up':>9s}", flush=True)
     for k in sorted(set(args.jobs)):
         t = time.perf_counter()
