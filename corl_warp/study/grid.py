@@ -25,6 +25,7 @@ with several GPUs (``--device cuda`` or none given) cell k of a batch runs on ``
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -399,8 +400,6 @@ def run_study(settings: StudySettings, say=print) -> dict:
 def _sharing(settings: StudySettings, device: str, jobs: int, out: Path, say):
     """The MPS service for the cells' processes with jobs > 1 on CUDA unless turned off, else nothing;
     yields whether it is on."""
-    import contextlib
-
     from ..train.mps import mps_service
 
     if settings.mps is False or jobs <= 1 or not device.startswith("cuda"):
