@@ -301,6 +301,10 @@ def test_rewards_by_hand():
     got = reward_warp("survey", p, q, ident, v, w, a)[0]
     assert got == pytest.approx(want, abs=1e-5)
     assert reward_numpy("survey", p, q, ident, v, w, a)[0] == pytest.approx(want, abs=1e-9)
+    # the optional wide position term (0 in the paper's set): lambda_pw exp(-(2 m / 4 m)^2) on top
+    wide = reward_spec("survey", "lambda_pw=5.0,pw_scale=4.0")
+    assert reward_warp(wide, p, q, ident, v, w, a)[0] == pytest.approx(want + 5.0 * math.exp(-0.25), abs=1e-5)
+    assert reward_numpy(wide, p, q, ident, v, w, a)[0] == pytest.approx(want + 5.0 * math.exp(-0.25), abs=1e-9)
     # within the gate distance the heading does not matter
     p = np.array([[-0.5, 0.0, 0.0]])
     q180 = Rotation.from_euler("z", 180, degrees=True).as_quat()[None]

@@ -78,7 +78,8 @@ def test_train_config_of_a_cell():
     from corl_warp.train.config import MAIN_JOB_SHAPING
 
     cfg = train_config("assets/models/box.toml", "survey", 2, CPU_RECIPE, "/tmp/x", "cpu", payload_range=True)
-    assert cfg.env.reward == "survey" and cfg.env.reward_overrides == "" and cfg.env.reward_scale == pytest.approx(3 / 27)
+    assert cfg.env.reward == "survey" and cfg.env.reward_overrides == "lambda_pw=5.0,pw_scale=4.0"
+    assert cfg.env.reward_scale == pytest.approx(3 / 32)  # the paper's 27 per step plus the wide term's 5
     assert (cfg.env.dr_volume_frac, cfg.env.dr_cob_radius) == (0.02, 0.02) and cfg.env.seed == 2
     assert (cfg.env.success_pos, cfg.env.success_ori_deg) == (0.5, 180.0)
     tank = train_config("assets/models/box.toml", "balanced", 0, CPU_RECIPE, "/tmp/x", "cpu")

@@ -96,19 +96,25 @@ GPU_RECIPE = Recipe(envs=10_000, iterations=700, max_iterations=1000, desired_kl
 
 def max_reward(spec) -> float:
     """The largest per-step value of a reward (a RewardSpec): the sum of its positive terms' weights
-    (gaussian); 5 lambda_p r_p's maximum plus 2 lambda_stable (survey: r_p <= 3 + lambda_q, r_stable <= 2)."""
+    (gaussian); lambda_p r_p's maximum plus 2 lambda_stable plus lambda_pw (survey: r_p <= 3 + lambda_q,
+    r_stable <= 2)."""
     c = spec.coeffs
     if spec.kind == "gaussian":
         return sum(max(0.0, c[k]) for k in ("lambda_p", "lambda_q", "lambda_v", "lambda_a", "lambda_pw", "lambda_pf"))
-    return max(0.0, c["lambda_p"]) * (3.0 + c["lambda_q"]) + 2.0 * max(0.0, c["lambda_stable"])
+    return (max(0.0, c["lambda_p"]) * (3.0 + c["lambda_q"]) + 2.0 * max(0.0, c["lambda_stable"])
+            + max(0.0, c["lambda_pw"]))
+
+
+#: the survey reward's wide position term in the study (see corl_warp.train.rewards and docs/study.md)
+SURVEY_SHAPING = "lambda_pw=5.0,pw_scale=4.0"
 
 
 def reward_overrides(reward: str) -> str:
     """The coefficient overrides of a reward set in the study: the main job's shaping (MAIN_JOB_SHAPING) for
-    the tank sets, none for survey."""
+    the tank sets, the wide position term (SURVEY_SHAPING) for survey."""
     from ..train.rewards import reward_spec
 
-    return MAIN_JOB_SHAPING if reward_spec(reward).kind == "gaussian" else ""
+    return MAIN_JOB_SHAPING if reward_spec(reward).kind == "gaussian" else SURVEY_SHAPING
 
 
 def success_tolerances(reward: str) -> dict:

@@ -26,7 +26,7 @@ Tank study (paper "Rewards"): r = sum_m lambda_m exp(-||m||^2), m in {p, q, v, a
   only ~1% between 0.1 and 0.2 m, less than the action term's cost of a thrust of ~1 N).
 
 Field / visual survey: r = lambda_p r_p + lambda_stable r_stable + lambda_v r_v + lambda_w r_w + lambda_a r_a
-with r_p = r_psi (r_dist(b1) + lambda_q) + r_dist(b2) + r_dist(b3) exactly as the paper writes it.
+(+ lambda_pw r_dist(pw_scale), an optional wide position term, 0 in the paper's set) with r_p = r_psi (r_dist(b1) + lambda_q) + r_dist(b2) + r_dist(b3) exactly as the paper writes it.
 lambda_q enters through r_p only (the paper's q term is the heading gate inside r_p); adding a
 separate lambda_q r_psi would count the heading twice. Here
 
@@ -36,7 +36,11 @@ separate lambda_q r_psi would count the heading twice. Here
   above or below);
 - r_stable = exp(-(phi^2 + theta^2) / 0.5^2) + exp(-((1 - z_b . z_w) / 0.35)^2), phi, theta the
   roll and pitch (Z-Y-X Euler angles);
-- r_v = sum v_i^2, r_w = sum w_i^2, r_a = a2.
+- r_v = sum v_i^2, r_w = sum w_i^2, r_a = a2;
+- lambda_pw r_dist(pw_scale): shaping on top of the paper's reward, as for the tank sets. Beyond
+  about 3 m the paper's position terms are ~0 (r_dist(2 m) = 0.05 at 3.5 m) and the heading gate
+  pays for pointing at the goal whether or not the vehicle closes in; a wide term (e.g. 4 m) keeps
+  a gradient towards the goal from spawns several metres away.
 """
 
 from __future__ import annotations
@@ -52,7 +56,7 @@ from ..rotations import quat_mul
 __all__ = ["Coeffs", "RewardSpec", "REWARDS", "reward_spec", "reward_func", "reward_numpy", "reward_warp",
            "parse_overrides", "orientation_error", "orientation_error_numpy", "quat_canonical", "roll_pitch_yaw_numpy"]
 
-NUM_COEFFS = 12
+NUM_COEFFS = 14
 Coeffs = wp.types.vector(length=NUM_COEFFS, dtype=wp.float32)
 
 # name -> (kind, ordered coefficient names); the order is the layout of the Coeffs vector
@@ -60,14 +64,15 @@ _LAYOUT = {
     "gaussian": ("lambda_p", "lambda_q", "lambda_v", "lambda_a", "p_scale", "lambda_pw", "pw_scale",
                  "lambda_pf", "pf_scale"),
     "survey": ("lambda_p", "lambda_q", "lambda_stable", "lambda_v", "lambda_w", "lambda_a",
-               "b1", "b2", "b3", "a_psi", "gate", "stable_angle"),
+               "b1", "b2", "b3", "a_psi", "gate", "stable_angle", "lambda_pw", "pw_scale"),
 }
 
 _SURVEY = {"lambda_p": 5.0, "lambda_q": 2.0, "lambda_stable": 1.0, "lambda_v": -0.10, "lambda_w": -0.10,
            "lambda_a": -0.08, "b1": 2.0, "b2": 0.35, "b3": 0.12,
            "a_psi": 0.75,  # [rad] heading-gate width
            "gate": 1.0,  # [m] heading gate applies beyond this distance
-           "stable_angle": 0.5}  # [rad] roll/pitch width of r_stable
+           "stable_angle": 0.5,  # [rad] roll/pitch width of r_stable
+           "lambda_pw": 0.0, "pw_scale": 4.0}  # optional wide position term (not the paper's: 0 here)
 
 # The paper's tank sets have no extra (wide, fine) position Gaussians: lambda_pw = lambda_pf = 0.
 _NO_WIDE = {"lambda_pw": 0.0, "pw_scale": 3.0, "lambda_pf": 0.0, "pf_scale": 0.2}
@@ -188,7 +193,8 @@ def survey_reward(p: wp.vec3, q: wp.quat, q_goal: wp.quat, v: wp.vec3, w: wp.vec
     zz = 1.0 - 2.0 * (qx * qx + qy * qy)  # z_b . z_w
     tilt = (1.0 - zz) / 0.35
     r_stable = wp.exp(-(roll * roll + pitch * pitch) / (c[11] * c[11])) + wp.exp(-tilt * tilt)
-    return c[0] * r_p + c[2] * r_stable + c[3] * wp.dot(v, v) + c[4] * wp.dot(w, w) + c[5] * a2
+    return (c[0] * r_p + c[2] * r_stable + c[3] * wp.dot(v, v) + c[4] * wp.dot(w, w) + c[5] * a2
+            + c[12] * wp.exp(-(d / c[13]) * (d / c[13])))
 
 
 _FUNCS = {"gaussian": gaussian_reward, "survey": survey_reward}
@@ -271,7 +277,7 @@ def reward_numpy(spec: RewardSpec | str, p, q, q_goal, v, w, a) -> np.ndarray:
     zz = 1 - 2 * (x * x + y * y)
     r_stable = np.exp(-(roll ** 2 + pitch ** 2) / c["stable_angle"] ** 2) + np.exp(-((1 - zz) / 0.35) ** 2)
     return (c["lambda_p"] * r_p + c["lambda_stable"] * r_stable + c["lambda_v"] * (v ** 2).sum(-1)
-            + c["lambda_w"] * (w ** 2).sum(-1) + c["lambda_a"] * a2)
+            + c["lambda_w"] * (w ** 2).sum(-1) + c["lambda_a"] * a2 + c["lambda_pw"] * r_dist(c["pw_scale"]))
 
 
 def _check_layout() -> None:  # pragma: no cover - import-time sanity
