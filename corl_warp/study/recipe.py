@@ -17,13 +17,14 @@ across drag models and reward sets (docs/study.md, "The training recipe"):
   more slowly gets more iterations instead of being stopped where the schedule ends; the report
   states per cell whether a plateau ended it;
 - **one reward size for every reward set**: the reward PPO sees is scaled so that its largest
-  value per step is that of the main job's (3.0): the survey reward peaks at 27 per step, the
-  tank sets at 2.4-3.0, and the critic's targets (returns of up to 1/(1 - gamma) = 100 steps of
+  value per step is that of the main job's (3.0): the study's survey reward peaks at 32 per step,
+  the tank sets at 2.4-3.0, and the critic's targets (returns of up to 1/(1 - gamma) = 100 steps of
   reward) then have one size for every reward set.
 
 The tank sets keep the paper's four terms and get the main job's two position Gaussians on top
-(1.0 exp(-||p / 3 m||^2), 0.5 exp(-||p / 0.2 m||^2)); the survey reward is the paper's as it is
-(its own wide and fine terms b1 = 2 m and b3 = 0.12 m already do that).
+(1.0 exp(-||p / 3 m||^2), 0.5 exp(-||p / 0.2 m||^2)); the survey reward gets one wide term on top,
+5 exp(-||p / 4 m||^2) (``SURVEY_SHAPING``): its own widest term, b1 = 2 m, is ~0 from spawns 3-5 m
+away, where the heading gate alone pays for pointing at the goal without closing in.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from ..train.config import MAIN_JOB_SHAPING, main_job_config
 
 __all__ = ["Plateau", "Recipe", "CPU_RECIPE", "GPU_RECIPE", "REFERENCE_MAX_REWARD", "max_reward",
            "reward_overrides", "train_config", "success_tolerances", "training_model", "resolve_study_model",
-           "STUDY_MODELS", "DR_NOMINAL", "DR_PAYLOAD", "PAYLOAD_MASS", "check_recipe"]
+           "STUDY_MODELS", "DR_NOMINAL", "DR_PAYLOAD", "PAYLOAD_MASS", "check_recipe", "SURVEY_SHAPING"]
 
 #: the largest per-step reward of the main job's balanced reward with its shaping (MAIN_JOB_SHAPING):
 #: every reward is scaled to it
