@@ -225,3 +225,29 @@ def test_plant_file_is_the_documented_plant():
     assert float(plant.effect("hull_drag").values["k_pot"].reshape(-1)[0]) == 0.0
     assert float(plant.effect("thruster_lag").values["tau_lag"].reshape(-1)[0]) == pytest.approx(0.1)
     assert np.linalg.norm(plant.effect("current").values["v_c"].reshape(-1)) == pytest.approx(0.05)
+
+
+def test_report_names_the_cells_that_did_not_learn(tmp_path):
+    """write_report lists every done cell whose own-model held-out success is below NOT_LEARNED, and no other."""
+    from corl_warp.study.report import NOT_LEARNED, write_report
+
+    def result(drag, seed, success):
+        ev = {"success_rate": success, "successes": int(500 * success), "episodes": 500, "return_mean": 1.0,
+              "final_pos_err_median_m": 0.1}
+        return {"cell": {"group": "tank", "drag": drag, "reward": "balanced", "seed": seed, "payload": False},
+                "name": f"tank-{drag}-balanced-s{seed}", "status": "done",
+                "plateau": {"iterations_run": 700, "planned": 700, "budget": 1000, "best_success": success,
+                            "best_iteration": 699, "stopped_by": "plateau", "plateau": True},
+                "eval_own": ev, "eval_own_nominal": ev, "eval_own_payload": None, "eval_plant": ev,
+                "mission": {"summary": {"waypoints_reached": 0, "reported_segments": 3}}}
+
+    cells = [result("box", 0, 0.0), result("box", 1, 0.98), result("sdm", 0, NOT_LEARNED),
+             result("sdm", 1, NOT_LEARNED - 0.002)]
+    write_report(tmp_path, cells, {"device": "cpu", "jobs": 1, "plant": "plant.toml", "models": {}})
+    md = (tmp_path / "report.md").read_text()
+    line = next(ln for ln in md.splitlines() if ln.startswith("**Did not learn**"))
+    assert line.split(": ", 1)[1].startswith("tank-box-balanced-s0, tank-sdm-balanced-s1.")
+    for name in ("tank-box-balanced-s1", "tank-sdm-balanced-s0"):
+        assert name not in line
+    write_report(tmp_path, cells[1:3], {"device": "cpu", "jobs": 1, "plant": "plant.toml", "models": {}})
+    assert "Did not learn" not in (tmp_path / "report.md").read_text()

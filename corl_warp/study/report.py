@@ -34,6 +34,8 @@ SHORT = {"mean_cross_track_m": "tracking error", "traversal_time_s": "traversal 
          "control_effort_s": "control effort"}
 ORDER = {"box": 0, "linear": 1, "sdm": 2}
 REWARD_ORDER = {"conservative": 0, "balanced": 1, "aggressive": 2, "survey": 3}
+#: a cell whose held-out success on its own training model is below this did not learn its task
+NOT_LEARNED = 0.10
 
 
 def _read(path: Path):
@@ -217,6 +219,12 @@ def write_report(out: str | Path, results: list[dict], meta: dict) -> dict:
               "beat the best before them (a plateau), else it goes on until they do or the most iterations are run. "
               "Held-out success: 0.20 m and 25 deg (survey cells: 0.5 m) held over the last 1 s of a 10 s episode "
               "from a spawn within 5 m.", ""]
+    unlearned = [r["name"] for r in sorted(done, key=lambda r: r["name"])
+                 if r["eval_own"]["success_rate"] < NOT_LEARNED]
+    if unlearned:
+        lines += [f"**Did not learn** (held-out success below {NOT_LEARNED:.0%} on their own training model): "
+                  f"{', '.join(unlearned)}. Their missions are in the tables below, so a drag model's row there "
+                  "measures these training runs as well as the model.", ""]
 
     gains = []
     if any(k[0] == "tank" for k in arms):
