@@ -251,3 +251,18 @@ def test_report_names_the_cells_that_did_not_learn(tmp_path):
         assert name not in line
     write_report(tmp_path, cells[1:3], {"device": "cpu", "jobs": 1, "plant": "plant.toml", "models": {}})
     assert "Did not learn" not in (tmp_path / "report.md").read_text()
+
+
+def test_default_cells_at_once(monkeypatch):
+    """--jobs unset: one cell at a time on the CPU, CELLS_PER_GPU per GPU on CUDA (all visible GPUs unless one is
+    pinned); --jobs given: that number, and below 1 refused."""
+    from corl_warp.errors import InputError
+    from corl_warp.study import grid
+
+    monkeypatch.setattr(grid, "_gpu_count", lambda device: 3)
+    assert grid._jobs(grid.StudySettings(out="x"), "cpu") == 1
+    assert grid._jobs(grid.StudySettings(out="x", device="cuda"), "cuda:0") == 3 * grid.CELLS_PER_GPU == 24
+    assert grid._jobs(grid.StudySettings(out="x", device="cuda:1"), "cuda:1") == 8
+    assert grid._jobs(grid.StudySettings(out="x", jobs=2, device="cuda"), "cuda:0") == 2
+    with pytest.raises(InputError, match="--jobs"):
+        grid._jobs(grid.StudySettings(out="x", jobs=0), "cpu")

@@ -27,7 +27,7 @@ def register(subparsers) -> None:
     p.add_argument("--device", dest="study_device", default=None, metavar="DEVICE",
                    help="cpu | cuda | cuda:<k> (default: the global --device, else CUDA when present)")
     p.add_argument("--jobs", type=int, default=None, help="cells trained at once, each in its own process "
-                   "(default 1 on the CPU, 4 per GPU on CUDA; with --device cuda cell k runs on cuda:(k mod GPUs))")
+                   "(default 1 on the CPU, 8 per GPU on CUDA; with --device cuda cell k runs on cuda:(k mod GPUs))")
     p.add_argument("--mps", action=argparse.BooleanOptionalAction, default=None,
                    help="run the cells of one GPU under NVIDIA's Multi-Process Service, so that their kernels run side by "
                         "side instead of in turns (default: on with --jobs > 1 on CUDA, when the GPU allows it)")
