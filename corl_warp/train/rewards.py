@@ -26,7 +26,8 @@ Tank study (paper "Rewards"): r = sum_m lambda_m exp(-||m||^2), m in {p, q, v, a
   only ~1% between 0.1 and 0.2 m, less than the action term's cost of a thrust of ~1 N).
 
 Field / visual survey: r = lambda_p r_p + lambda_stable r_stable + lambda_v r_v + lambda_w r_w + lambda_a r_a
-(+ lambda_pw r_dist(pw_scale), an optional wide position term, 0 in the paper's set) with r_p = r_psi (r_dist(b1) + lambda_q) + r_dist(b2) + r_dist(b3) exactly as the paper writes it.
+(+ lambda_pw r_dist(pw_scale), an optional wide position term, 0 in the paper's set) with
+r_p = r_psi (r_dist(b1) + lambda_q) + r_dist(b2) + r_dist(b3) exactly as the paper writes it.
 lambda_q enters through r_p only (the paper's q term is the heading gate inside r_p); adding a
 separate lambda_q r_psi would count the heading twice. Here
 
