@@ -1,6 +1,6 @@
 """Train the pose controller on the SDM model on the CPU in minutes, then evaluate it.
 
-    python examples/train_sdm.py [--out runs/train_sdm] [--iterations 700] [--envs 768] [--seed 0] [--stop-at 0.95]
+    python examples/train_sdm.py [--out runs/train_sdm] [--iterations 700] [--envs 1024] [--seed 0] [--stop-at 0.95]
 
 The project's main job on a CPU-only machine: PPO (rsl-rl) on the SDM model
 (``assets/models/sdm.toml``: buoyancy + the surrogate drag model ``assets/data/reference_sdm.pt``),
@@ -30,7 +30,7 @@ SDM (``mode = "baked"`` in the written ``model.toml``; a model file that names a
 
 The settings (``corl_warp.train.config.main_job_config``) keep the paper's PPO (5 learning epochs, 4 mini-batches,
 adaptive-KL schedule, initial learning rate 5e-4, gamma 0.99) and its balanced reward, and set
-what the paper leaves open for a small CPU budget (768 worlds instead of 10,000):
+what the paper leaves open for a small CPU budget (1024 worlds instead of 10,000):
 
 - reward shaping ON TOP of the paper's balanced reward (its four terms unchanged), two more
   position Gaussians of the same form: a wide one, ``1.0 exp(-||p / 3 m||^2)`` (spawns are up to

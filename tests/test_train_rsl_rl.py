@@ -290,7 +290,7 @@ def test_main_job_states_only_its_changes_to_the_defaults():
     assert changed == {"iterations", "env.num_envs", "env.reward_overrides", "policy.obs_normalization",
                        "policy.init_std", "policy.final_std", "ppo.entropy_coef", "ppo.use_clipped_value_loss",
                        "ppo.desired_kl"}
-    assert (job.iterations, job.env.num_envs, job.policy.final_std, job.ppo.desired_kl) == (700, 768, 0.05, 0.02)
+    assert (job.iterations, job.env.num_envs, job.policy.final_std, job.ppo.desired_kl) == (700, 1024, 0.05, 0.02)
     # the paper's PPO, as rsl-rl receives it
     alg = ppo_train_cfg(job)["algorithm"]
     assert (alg["num_learning_epochs"], alg["num_mini_batches"], alg["schedule"], alg["learning_rate"],

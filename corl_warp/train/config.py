@@ -339,6 +339,6 @@ def main_job_config() -> TrainConfig:
     d = TrainConfig()
     return replace(
         d, iterations=700,
-        env=replace(d.env, num_envs=768, reward_overrides=MAIN_JOB_SHAPING),
+        env=replace(d.env, num_envs=1024, reward_overrides=MAIN_JOB_SHAPING),
         policy=replace(d.policy, obs_normalization=True, init_std=0.5, final_std=0.05),
         ppo=replace(d.ppo, entropy_coef=0.005, use_clipped_value_loss=False, desired_kl=0.02))
