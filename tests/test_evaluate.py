@@ -6,6 +6,8 @@ the figures of the worlds whose first episode just ended (boolean indexing, as w
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -84,6 +86,11 @@ def test_evaluate_takes_each_worlds_first_episode_without_host_reads(model, poli
     mine = [f for f in audit.found if f.startswith("torch") and "evaluate.py" in f]
     assert env_steps // CHECK_EVERY - 1 <= len(mine) <= env_steps // CHECK_EVERY + 8, "\n".join(mine[:20])
     assert rep["successes"] == int(ref["success"].sum())
+    # the rate is exact, so a threshold equal to k / n is reached (a float32 mean makes 95/100 0.94999999):
+    # with tolerances every episode that reached its time limit meets, the successes are the worlds that stayed
+    wide = evaluate(replace(cfg, success_pos=100.0, success_ori_deg=180.0), model=model, policy=policy)
+    assert wide["successes"] == N - int(left.sum())
+    assert wide["success_rate"] == wide["successes"] / N
     assert rep["failures"]["out_of_range"] == int(left.sum())
     ok = np.isfinite(ref["got"]["pos"])
     for key, name in (("pos", "final_pos_err_m"), ("effort", "control_effort_s"), ("ret", "episode_return")):

@@ -113,6 +113,7 @@ def evaluate(cfg: EvalConfig, model=None, policy=None) -> dict:
         res["ret"] = ret
     if not bool(recorded.all()):  # pragma: no cover - every episode ends at the time limit
         raise RuntimeError("some evaluation episodes did not finish")
+    successes = int(success.sum())
     code_np = code.cpu().numpy()
     diverged = code_np == int(FAIL_UNHEALTHY)
     pos = res["pos_err"].cpu().numpy().astype(np.float64)
@@ -126,8 +127,8 @@ def evaluate(cfg: EvalConfig, model=None, policy=None) -> dict:
         "episodes": n,
         "seed": cfg.seed,
         "device": device,
-        "success_rate": float(success.float().mean()),
-        "successes": int(success.sum()),
+        "success_rate": successes / n,  # exact (a float32 mean makes 95/100 0.94999999, below a 0.95 threshold)
+        "successes": successes,
         "failures": {"out_of_range": int((code_np == int(FAIL_RANGE)).sum()), "diverged": int(diverged.sum())},
         "final_pos_err_m": _stats(pos),
         "final_ori_err_deg": _stats(ori),
