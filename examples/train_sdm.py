@@ -50,6 +50,9 @@ what the paper leaves open for a small CPU budget (1024 worlds instead of 10,000
   spans them, whether or not training stops earlier).
 
 The run is deterministic for a seed on one machine (torch single-threaded, Warp's seeded streams).
+Where the machine has a second core, the critic's share of each PPO mini-batch step runs on it
+beside the actor's (``ppo.parallel_critic``): the same numbers, an iteration about 1.4x faster on
+the project's 2-core CPU.
 """
 
 from __future__ import annotations

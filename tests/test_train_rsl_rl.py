@@ -61,11 +61,13 @@ class StubEnv(VecEnv):
 
 
 def build_alg(class_name: str, fused: bool | None = None, seed: int = 0, obs_normalization: bool = True,
-              cuda_graph: bool | None = None):
-    cfg = ppo_train_cfg(TrainConfig(ppo=PPOConfig(num_steps_per_env=STEPS, fused_adam=fused, cuda_graph=cuda_graph),
+              cuda_graph: bool | None = None, parallel_critic: bool | None = None):
+    cfg = ppo_train_cfg(TrainConfig(ppo=PPOConfig(num_steps_per_env=STEPS, fused_adam=fused, cuda_graph=cuda_graph,
+                                                  parallel_critic=parallel_critic),
                                     policy=PolicyConfig(obs_normalization=obs_normalization)))
-    if class_name == "PPO":  # rsl-rl's own: without the subclass's two arguments
-        del cfg["algorithm"]["fused_adam"], cfg["algorithm"]["std_cap"], cfg["algorithm"]["cuda_graph"]
+    if class_name == "PPO":  # rsl-rl's own: without the subclass's arguments
+        for key in ("fused_adam", "std_cap", "cuda_graph", "parallel_critic"):
+            del cfg["algorithm"][key]
     cfg["algorithm"]["class_name"] = class_name
     cfg["multi_gpu"] = None
     env = StubEnv()
@@ -97,13 +99,16 @@ def params(alg):
     return [p.detach().clone() for p in list(alg.actor.parameters()) + list(alg.critic.parameters())]
 
 
-def test_pose_ppo_update_equals_rsl_rl_ppo_update():
+@pytest.mark.parametrize("parallel_critic", [False, True])
+def test_pose_ppo_update_equals_rsl_rl_ppo_update(parallel_critic):
     """PosePPO's device-only update (eager on the CPU; the code its CUDA graph captures) is rsl-rl 6's:
     parameters bit for bit with the default Adam, and to float32 rounding with torch's fused Adam (the
-    CUDA default, run here with the CPU kernel). The captured update on CUDA: tests/gpu."""
+    CUDA default, run here with the CPU kernel); with the critic's share on a second thread or on the
+    same one. The captured update on CUDA: tests/gpu."""
     ref = build_alg("PPO")
-    ours = build_alg("corl_warp.train.ppo:PosePPO", fused=False)
-    fused = build_alg("corl_warp.train.ppo:PosePPO", fused=True)
+    ours = build_alg("corl_warp.train.ppo:PosePPO", fused=False, parallel_critic=parallel_critic)
+    fused = build_alg("corl_warp.train.ppo:PosePPO", fused=True, parallel_critic=parallel_critic)
+    assert (ours._critic_thread is not None) == parallel_critic
     assert type(ref.optimizer) is torch.optim.Adam and not ref.optimizer.defaults.get("fused")
     assert fused.optimizer.defaults["fused"] and not ours.optimizer.defaults.get("fused")
     for alg in (ours, fused):
@@ -411,3 +416,15 @@ def test_rollout_whose_capture_fails_says_why_and_runs_eagerly():
     assert torch.isfinite(alg.storage.returns).all() and alg.storage.returns.abs().sum() > 0
     alg.update()
     rollout.run()  # later iterations: eager, no warning
+
+
+def test_parallel_critic_default_follows_the_free_cores(monkeypatch):
+    """On the CPU the critic's share runs on a second thread only where the process has at least twice as
+    many cores as torch's threads (a second thread on a busy core only slows both)."""
+    from corl_warp.train import ppo as ppo_mod
+
+    threads = torch.get_num_threads()
+    for cores, expected in ((2 * threads, True), (2 * threads - 1, False)):
+        monkeypatch.setattr(ppo_mod.os, "sched_getaffinity", lambda pid, n=cores: set(range(n)), raising=False)
+        assert ppo_mod.spare_cores() is expected
+        assert (build_alg("corl_warp.train.ppo:PosePPO")._critic_thread is not None) is expected

@@ -112,6 +112,8 @@ class PPOConfig:
     max_grad_norm: float = 1.0
     fused_adam: bool | None = None  # torch's fused Adam (one kernel per step); None: on CUDA only
     cuda_graph: bool | None = None  # rollout and update as CUDA graphs; None: on one CUDA device (eager if a capture fails)
+    # CPU: the critic's share of each mini-batch step on a second thread (the same numbers); None: where a core is free
+    parallel_critic: bool | None = None
 
 
 @dataclass
@@ -219,6 +221,7 @@ def ppo_train_cfg(cfg: TrainConfig) -> dict:
             "max_grad_norm": float(ppo.max_grad_norm), "optimizer": "adam",
             "normalize_advantage_per_mini_batch": False, "rnd_cfg": None, "symmetry_cfg": None,
             "fused_adam": ppo.fused_adam, "cuda_graph": ppo.cuda_graph, "std_cap": std_cap,
+            "parallel_critic": ppo.parallel_critic,
         },
         "actor": {
             "class_name": "MLPModel", "hidden_dims": hidden, "activation": str(pol.activation),

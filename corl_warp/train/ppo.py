@@ -21,6 +21,10 @@ on CUDA), torch's fused Adam and a cap on the action std.
 - ``fused_adam`` (default: on CUDA): the same Adam update rule as torch's fused kernel, one launch
   per optimizer step, where the default steps each parameter tensor from the host (about 0.8 ms per
   mini-batch at 10,000 worlds on an H100, torch profiler).
+- ``parallel_critic`` (default: on the CPU where a core is free): actor and critic share no
+  parameter, so each network's gradient is the backward of its own terms of the loss; the critic's
+  forward, value loss, backward and clip run on a second thread while the actor's run on the
+  caller's, then one optimizer step: bit for bit rsl-rl's update (``tests/test_train_rsl_rl.py``).
 - ``std_cap``: from update ``round(start * updates)`` on, the actor's learned std is clamped after
   each update to a bound falling linearly from its value then to ``final_std`` at update
   ``round(end * updates)`` (see :class:`~corl_warp.train.config.PolicyConfig`). The cap's clock
@@ -30,7 +34,9 @@ on CUDA), torch's fused Adam and a cap on the action std.
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import math
+import os
 import warnings
 
 import torch
@@ -50,6 +56,24 @@ def std_cap_bound(k: int, first: int, last: int, start_value: float, final_std: 
     return start_value + frac * (final_std - start_value)
 
 
+def spare_cores() -> bool:
+    """Whether this process may use twice as many CPU cores as torch's intra-op threads (the critic's share
+    of the update on a second thread then has a core of its own)."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return cores >= 2 * torch.get_num_threads()
+
+
+def _with_grad_mode(enabled: bool, fn):
+    """``fn`` run under the caller's grad mode (a thread-local setting) on another thread."""
+    def run(*args):
+        with torch.set_grad_enabled(enabled):
+            return fn(*args)
+    return run
+
+
 class PosePPO(PPO):
     """rsl-rl's :class:`~rsl_rl.algorithms.PPO` with optional fused Adam and action-std cap.
 
@@ -61,10 +85,14 @@ class PosePPO(PPO):
         cuda_graph: capture the update in a CUDA graph (needs CUDA and a capturable optimizer; None:
             on one CUDA device with feed-forward PPO and Adam/AdamW; multi-GPU runs stay eager unless
             asked, their NCCL all-reduces inside a graph being untested).
+        parallel_critic: on the CPU, the critic's share of each mini-batch step (forward, value loss,
+            backward, clip) on a second thread beside the actor's: the same numbers, in about two thirds
+            of the time where a core is free (docs/performance.md) (None: on the CPU with feed-forward PPO on one process when
+            there are at least twice as many cores as torch's threads).
     """
 
     def __init__(self, actor, critic, storage, *, fused_adam: bool | None = None, std_cap: dict | None = None,
-                 cuda_graph: bool | None = None, **kwargs) -> None:
+                 cuda_graph: bool | None = None, parallel_critic: bool | None = None, **kwargs) -> None:
         super().__init__(actor, critic, storage, **kwargs)
         on_cuda = str(self.device).startswith("cuda")
         if fused_adam is None:
@@ -82,6 +110,12 @@ class PosePPO(PPO):
             raise InputError("cuda_graph needs a CUDA device, a capturable optimizer (adam, adamw) and "
                              "feed-forward PPO without RND or symmetry")
         self.cuda_graph = bool(cuda_graph)
+        if parallel_critic is None:
+            parallel_critic = not on_cuda and self.device_update and not self.is_multi_gpu and spare_cores()
+        if parallel_critic and (on_cuda or not self.device_update):
+            raise InputError("parallel_critic is for the CPU update of feed-forward PPO")
+        self._critic_thread = (cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="ppo-critic")
+                               if parallel_critic else None)
         # the learning rate of the adaptive schedule, on the device (float64: the same numbers as rsl-rl's float)
         self._lr = torch.tensor(float(self.learning_rate), dtype=torch.float64, device=self.device)
         self._lr_opt = None  # the optimizer's tensor learning rate when captured (float32, updated in the graph)
@@ -137,46 +171,75 @@ class PosePPO(PPO):
         self._lr.copy_(new)
         self._set_learning_rate()
 
+    def _actor_part(self, batch, adaptive: bool) -> tuple[torch.Tensor, torch.Tensor]:
+        """The actor's share of a mini-batch step: its forward, the adaptive learning rate, the clipped
+        surrogate and entropy bonus, their backward and the actor's gradient-norm clip."""
+        with torch.amp.autocast(device_type=torch.device(self.device).type, enabled=self.use_mixed_precision,
+                                dtype=torch.bfloat16):
+            self.actor(batch.observations, masks=batch.masks, hidden_state=batch.hidden_states[0],
+                       stochastic_output=True)
+            log_prob = self.actor.get_output_log_prob(batch.actions)
+            params = self.actor.output_distribution_params
+            entropy = self.actor.output_entropy
+            if adaptive:
+                with torch.inference_mode():
+                    kl_mean = torch.mean(self.actor.get_kl_divergence(batch.old_distribution_params, params))
+                    if self.is_multi_gpu:
+                        torch.distributed.all_reduce(kl_mean, op=torch.distributed.ReduceOp.SUM)
+                        kl_mean /= self.gpu_world_size
+                    self._adapt_learning_rate(kl_mean)  # every rank the same, from the same mean
+            ratio = torch.exp(log_prob - batch.old_actions_log_prob.squeeze(-1))
+            adv = batch.advantages.squeeze(-1)
+            surrogate_loss = torch.max(-adv * ratio,
+                                       -adv * torch.clamp(ratio, 1.0 - self.clip_param, 1.0 + self.clip_param)).mean()
+            entropy_loss = -entropy.mean()
+            loss = surrogate_loss + self.entropy_coef * entropy_loss
+        loss.backward()
+        if not self.is_multi_gpu:
+            torch.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
+        return surrogate_loss, entropy_loss
+
+    def _critic_part(self, batch) -> torch.Tensor:
+        """The critic's share: its forward, the value loss, its backward and the critic's clip."""
+        with torch.amp.autocast(device_type=torch.device(self.device).type, enabled=self.use_mixed_precision,
+                                dtype=torch.bfloat16):
+            values = self.critic(batch.observations, masks=batch.masks, hidden_state=batch.hidden_states[1])
+            if self.use_clipped_value_loss:
+                clipped = batch.values + (values - batch.values).clamp(-self.clip_param, self.clip_param)
+                value_loss = torch.max((values - batch.returns).pow(2), (clipped - batch.returns).pow(2)).mean()
+            else:
+                value_loss = (batch.returns - values).pow(2).mean()
+            loss = self.value_loss_coef * value_loss
+        loss.backward()
+        if not self.is_multi_gpu:
+            torch.nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
+        return value_loss
+
     def _run_updates(self) -> dict[str, torch.Tensor]:
-        """All epochs and mini-batches of one update, on the device; the summed losses (tensors)."""
+        """All epochs and mini-batches of one update, on the device; the summed losses (tensors).
+
+        The loss is rsl-rl's sum of the surrogate, value and entropy terms; the actor's terms and the
+        critic's share no parameter, so each network's gradient is the backward of its own terms (the
+        same numbers as the sum's backward). With ``parallel_critic`` the critic's share runs on a second
+        CPU thread beside the actor's."""
         totals = {key: torch.zeros((), device=self.device) for key in ("value", "surrogate", "entropy")}
         adaptive = self.desired_kl is not None and self.schedule == "adaptive"
         for batch in self._mini_batches():
             if self.normalize_advantage_per_mini_batch and batch.advantages.numel() > 1:
                 with torch.no_grad():
                     batch.advantages = (batch.advantages - batch.advantages.mean()) / (batch.advantages.std() + 1e-8)
-            with torch.amp.autocast(device_type=torch.device(self.device).type, enabled=self.use_mixed_precision,
-                                    dtype=torch.bfloat16):
-                self.actor(batch.observations, masks=batch.masks, hidden_state=batch.hidden_states[0],
-                           stochastic_output=True)
-                log_prob = self.actor.get_output_log_prob(batch.actions)
-                values = self.critic(batch.observations, masks=batch.masks, hidden_state=batch.hidden_states[1])
-                params = self.actor.output_distribution_params
-                entropy = self.actor.output_entropy
-                if adaptive:
-                    with torch.inference_mode():
-                        kl_mean = torch.mean(self.actor.get_kl_divergence(batch.old_distribution_params, params))
-                        if self.is_multi_gpu:
-                            torch.distributed.all_reduce(kl_mean, op=torch.distributed.ReduceOp.SUM)
-                            kl_mean /= self.gpu_world_size
-                        self._adapt_learning_rate(kl_mean)  # every rank the same, from the same mean
-                ratio = torch.exp(log_prob - batch.old_actions_log_prob.squeeze(-1))
-                adv = batch.advantages.squeeze(-1)
-                surrogate_loss = torch.max(-adv * ratio,
-                                           -adv * torch.clamp(ratio, 1.0 - self.clip_param, 1.0 + self.clip_param)).mean()
-                if self.use_clipped_value_loss:
-                    clipped = batch.values + (values - batch.values).clamp(-self.clip_param, self.clip_param)
-                    value_loss = torch.max((values - batch.returns).pow(2), (clipped - batch.returns).pow(2)).mean()
-                else:
-                    value_loss = (batch.returns - values).pow(2).mean()
-                entropy_loss = -entropy.mean()
-                loss = surrogate_loss + self.value_loss_coef * value_loss + self.entropy_coef * entropy_loss
             self.optimizer.zero_grad()
-            loss.backward()
-            if self.is_multi_gpu:
+            if self._critic_thread is not None:
+                critic = self._critic_thread.submit(_with_grad_mode(torch.is_grad_enabled(), self._critic_part), batch)
+                surrogate_loss, entropy_loss = self._actor_part(batch, adaptive)
+                value_loss = critic.result()
+            else:
+                surrogate_loss, entropy_loss = self._actor_part(batch, adaptive)
+                value_loss = self._critic_part(batch)
+            if self.is_multi_gpu:  # the gradients averaged over the ranks before they are clipped
                 self.reduce_parameters()
-            torch.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
-            torch.nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
+                torch.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
+                torch.nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
             self.optimizer.step()
             for key, v in (("value", value_loss), ("surrogate", surrogate_loss), ("entropy", entropy_loss)):
                 totals[key] = totals[key] + v.detach().float()
