@@ -9,6 +9,7 @@ symmetry), not figures taken from this code.
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -76,7 +77,9 @@ def test_hull_stl_is_the_usd_mesh_about_the_com(vehicle, tmp_path):
 def _usd_with_hull(tmp_path, drop_faces=0, com=None):
     from pxr import Gf, Usd, UsdGeom
 
-    stage = Usd.Stage.Open(str(VEHICLE))
+    path = tmp_path / "vehicle.usda"
+    shutil.copyfile(VEHICLE, path)  # edit a copy: the shipped file's layer, if open elsewhere in the process, stays as it is
+    stage = Usd.Stage.Open(str(path))
     mesh = next(UsdGeom.Mesh(p) for p in stage.Traverse() if p.IsA(UsdGeom.Mesh))
     if drop_faces:
         counts = list(mesh.GetFaceVertexCountsAttr().Get())
@@ -86,8 +89,7 @@ def _usd_with_hull(tmp_path, drop_faces=0, com=None):
     if com is not None:
         body = stage.GetDefaultPrim()
         body.GetAttribute("physics:centerOfMass").Set(Gf.Vec3f(*com))
-    path = tmp_path / "vehicle.usda"
-    stage.GetRootLayer().Export(str(path))
+    stage.GetRootLayer().Save()
     return path
 
 
