@@ -133,11 +133,19 @@ def _usd_reason(message: str, path: Path) -> str:
 
 
 def open_stage(path: Path):
-    """The USD stage of ``path``; InputError (with USD's reason, and the line where it says one) for a
-    file that is not USD, truncated or unreadable."""
-    from pxr import Tf, Usd
+    """The USD stage of ``path`` as the file is on disk; InputError (with USD's reason, and the line where
+    it says one) for a file that is not USD, truncated or unreadable.
+
+    USD keeps one layer per file open in a process: where another stage (the caller's, or Newton's
+    importer's) holds this file's layer, ``Usd.Stage.Open`` would return its in-memory state, unsaved
+    edits included, and miss changes made to the file since. That layer is reloaded from the file first
+    (a no-op when neither happened); unsaved edits made in memory elsewhere are discarded."""
+    from pxr import Sdf, Tf, Usd
 
     try:
+        open_layer = Sdf.Layer.Find(str(path))
+        if open_layer is not None:
+            open_layer.Reload()
         stage = Usd.Stage.Open(str(path))
     except Tf.ErrorException as e:
         try:

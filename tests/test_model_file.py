@@ -122,3 +122,23 @@ def test_another_vehicle_is_another_usd(tmp_path):
     m = load_model(write(tmp_path, f'vehicle = "big.usda"\n[[effect]]\nname = "buoyancy"\n'))
     assert m.vehicle.mass == 42.0 and m.vehicle.num_thrusters == 1
     np.testing.assert_allclose(m.effect("buoyancy").values["volume"][0], 0.05)
+
+
+def test_vehicle_is_read_as_the_file_is_on_disk_while_another_stage_holds_it(tmp_path):
+    """USD keeps one layer per open file: a stage held elsewhere in the process (with unsaved edits, or
+    opened before the file changed) must not stand in for the file."""
+    from pxr import Usd
+
+    from corl_warp.assets import resolve_asset
+
+    text = resolve_asset(REFERENCE_VEHICLE).read_text()
+    line = "physics:centerOfMass = (0, 0, 0)"
+    assert line in text
+    p = tmp_path / "v.usda"
+    p.write_text(text)
+    held = Usd.Stage.Open(str(p))
+    held.GetDefaultPrim().GetAttribute("physics:centerOfMass").Set((0.05, 0.0, -0.02))  # unsaved, in memory
+    np.testing.assert_allclose(load_vehicle(p).com, [0.0, 0.0, 0.0])
+    p.write_text(text.replace(line, "physics:centerOfMass = (0, 0, -0.03)"))  # changed on disk, ``held`` open
+    np.testing.assert_allclose(load_vehicle(p).com, [0.0, 0.0, -0.03], atol=1e-7)
+    assert held.GetRootLayer().identifier.endswith("v.usda")  # held open throughout
