@@ -23,8 +23,8 @@ on CUDA), torch's fused Adam and a cap on the action std.
   mini-batch at 10,000 worlds on an H100, torch profiler).
 - ``parallel_critic`` (default: on the CPU where a core is free): actor and critic share no
   parameter, so each network's gradient is the backward of its own terms of the loss; the critic's
-  forward, value loss, backward and clip run on a second thread while the actor's run on the
-  caller's, then one optimizer step: bit for bit rsl-rl's update (``tests/test_train_rsl_rl.py``).
+  forward, value loss and backward run on a second thread while the actor's run on the caller's,
+  then the two gradient clips and one optimizer step: bit for bit rsl-rl's update (``tests/test_train_rsl_rl.py``).
 - ``std_cap``: from update ``round(start * updates)`` on, the actor's learned std is clamped after
   each update to a bound falling linearly from its value then to ``final_std`` at update
   ``round(end * updates)`` (see :class:`~corl_warp.train.config.PolicyConfig`). The cap's clock
@@ -86,9 +86,9 @@ class PosePPO(PPO):
             on one CUDA device with feed-forward PPO and Adam/AdamW; multi-GPU runs stay eager unless
             asked, their NCCL all-reduces inside a graph being untested).
         parallel_critic: on the CPU, the critic's share of each mini-batch step (forward, value loss,
-            backward, clip) on a second thread beside the actor's: the same numbers, in about two thirds
-            of the time where a core is free (docs/performance.md) (None: on the CPU with feed-forward PPO on one process when
-            there are at least twice as many cores as torch's threads).
+            backward) on a second thread beside the actor's: the same numbers, the update in about two
+            thirds of the time where a core is free (docs/performance.md). None: on with feed-forward
+            PPO on the CPU in one process, where there are at least twice as many cores as torch threads.
     """
 
     def __init__(self, actor, critic, storage, *, fused_adam: bool | None = None, std_cap: dict | None = None,
@@ -173,7 +173,7 @@ class PosePPO(PPO):
 
     def _actor_part(self, batch, adaptive: bool) -> tuple[torch.Tensor, torch.Tensor]:
         """The actor's share of a mini-batch step: its forward, the adaptive learning rate, the clipped
-        surrogate and entropy bonus, their backward and the actor's gradient-norm clip."""
+        surrogate and entropy bonus, and their backward."""
         with torch.amp.autocast(device_type=torch.device(self.device).type, enabled=self.use_mixed_precision,
                                 dtype=torch.bfloat16):
             self.actor(batch.observations, masks=batch.masks, hidden_state=batch.hidden_states[0],
@@ -195,12 +195,10 @@ class PosePPO(PPO):
             entropy_loss = -entropy.mean()
             loss = surrogate_loss + self.entropy_coef * entropy_loss
         loss.backward()
-        if not self.is_multi_gpu:
-            torch.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
         return surrogate_loss, entropy_loss
 
     def _critic_part(self, batch) -> torch.Tensor:
-        """The critic's share: its forward, the value loss, its backward and the critic's clip."""
+        """The critic's share: its forward, the value loss and its backward."""
         with torch.amp.autocast(device_type=torch.device(self.device).type, enabled=self.use_mixed_precision,
                                 dtype=torch.bfloat16):
             values = self.critic(batch.observations, masks=batch.masks, hidden_state=batch.hidden_states[1])
@@ -211,8 +209,6 @@ class PosePPO(PPO):
                 value_loss = (batch.returns - values).pow(2).mean()
             loss = self.value_loss_coef * value_loss
         loss.backward()
-        if not self.is_multi_gpu:
-            torch.nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
         return value_loss
 
     def _run_updates(self) -> dict[str, torch.Tensor]:
@@ -238,8 +234,8 @@ class PosePPO(PPO):
                 value_loss = self._critic_part(batch)
             if self.is_multi_gpu:  # the gradients averaged over the ranks before they are clipped
                 self.reduce_parameters()
-                torch.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
-                torch.nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
+            torch.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
+            torch.nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
             self.optimizer.step()
             for key, v in (("value", value_loss), ("surrogate", surrogate_loss), ("entropy", entropy_loss)):
                 totals[key] = totals[key] + v.detach().float()
